@@ -1,0 +1,247 @@
+"""The ``lislam`` command line: a thin layer that owns output and exit codes.
+
+Exit codes (README, "Exit codes"): 0 success, 2 bad usage or configuration, 3 an
+unreadable or unsuitable log, 4 an output that cannot be written, 5 a partial result,
+70 an internal error (a bug: please report it; ``--debug`` shows the traceback).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, NoReturn
+
+import typer
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeRemainingColumn,
+)
+
+from . import __version__
+from .config import load_config
+from .errors import ConfigError, LislamError, LogError, ObserverError, OutputError
+from .pipeline import RunResult, run_log
+from .simlog import write_simulation
+from .simulate import Figure8Scenario, PaperScenario, simulate
+
+__all__ = ["EXIT_CODES", "app", "main"]
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+EXIT_LOG = 3
+EXIT_OUTPUT = 4
+EXIT_PARTIAL = 5
+EXIT_INTERNAL = 70
+
+EXIT_CODES = {
+    EXIT_OK: "success",
+    EXIT_USAGE: "bad usage or configuration",
+    EXIT_LOG: "unreadable or unsuitable log",
+    EXIT_OUTPUT: "output cannot be written",
+    EXIT_PARTIAL: "partial result (damaged input processed up to the damage)",
+    EXIT_INTERNAL: "internal error (a bug)",
+}
+
+app = typer.Typer(
+    name="lislam",
+    help="Offline landmark-inertial SLAM: the synchronous observer on your logs.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+simulate_app = typer.Typer(help="Write a simulated log (MCAP) of a scenario.", no_args_is_help=True)
+app.add_typer(simulate_app, name="simulate")
+
+_state = {"debug": False}
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"lislam {__version__}")
+        raise typer.Exit
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_version, is_eager=True, help="Print the version."),
+    ] = False,
+    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks on errors.")] = False,
+) -> None:
+    """Offline landmark-inertial SLAM: the synchronous observer on your logs."""
+    _state["debug"] = debug
+
+
+def _fail(code: int, message: str) -> NoReturn:
+    typer.echo(f"lislam: error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+@contextmanager
+def _errors() -> Iterator[None]:
+    """Turn library errors into one line and an exit code."""
+    try:
+        yield
+    except (ConfigError, ObserverError) as err:
+        _maybe_raise()
+        _fail(EXIT_USAGE, str(err))
+    except LogError as err:
+        _maybe_raise()
+        _fail(EXIT_LOG, str(err))
+    except OutputError as err:
+        _maybe_raise()
+        _fail(EXIT_OUTPUT, str(err))
+    except LislamError as err:  # pragma: no cover - every subclass is listed above
+        _maybe_raise()
+        _fail(EXIT_INTERNAL, str(err))
+    except KeyboardInterrupt:
+        _fail(130, "interrupted")
+
+
+def _maybe_raise() -> None:
+    if _state["debug"]:
+        raise  # noqa: PLE0704 - re-raise the exception being handled
+
+
+@contextmanager
+def _progress(label: str) -> Iterator[Callable[[int, int], None] | None]:
+    """A progress bar on stderr when it is a terminal (none in pipes and tests)."""
+    if not sys.stderr.isatty():
+        yield None
+        return
+    with Progress(
+        TextColumn(label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("messages"),
+        TimeRemainingColumn(),
+        transient=True,
+    ) as bar:
+        task = bar.add_task(label, total=None)
+
+        def update(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        yield update
+
+
+def _summary(result: RunResult) -> None:
+    counts = ", ".join(f"{t} {n}" for t, n in result.message_counts.items())
+    typer.echo(f"wrote {result.output_path}")
+    typer.echo(f"duration {result.duration:.3f} s; messages: {counts}")
+    typer.echo(f"landmarks estimated: {result.landmarks}")
+    if result.frames_before_imu:
+        typer.echo(f"skipped {result.frames_before_imu} landmark frames before the first IMU")
+    for w in result.warnings:
+        typer.echo(f"warning: {w}", err=True)
+    e = result.errors
+    if e is None:
+        typer.echo("no ground truth: no errors computed")
+        return
+    f = e.final
+    typer.echo(
+        f"final errors: reduced attitude {f.reduced_attitude:.3e} rad, "
+        f"body velocity {f.body_velocity:.3e} m/s, "
+        f"max relative landmark {f.max_landmark:.3e} m, Lyapunov {f.lyapunov:.3e}"
+    )
+    typer.echo(
+        f"RMS errors over {e.samples} samples: reduced attitude "
+        f"{math.degrees(e.rms_reduced_attitude):.3f} deg, body velocity "
+        f"{e.rms_body_velocity:.4f} m/s, relative landmark {e.rms_landmark:.4f} m"
+    )
+
+
+@app.command()
+def run(
+    log: Annotated[Path, typer.Argument(help="Input log (.mcap).")],
+    output: Annotated[
+        Path | None,
+        typer.Option("-o", "--output", help="Output MCAP [default: <stem>.lislam.mcap]."),
+    ] = None,
+    config: Annotated[
+        Path | None, typer.Option("-c", "--config", help="YAML configuration file.")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
+) -> None:
+    """Run the observer on a log; write estimates and errors to MCAP."""
+    with _errors():
+        cfg = load_config(config)
+        with _progress("lislam run") as progress:
+            result = run_log(log, output, cfg, force=force, progress=progress)
+    _summary(result)
+
+
+@simulate_app.command("paper")
+def simulate_paper(
+    output: Annotated[Path, typer.Option("-o", "--output", help="Output MCAP.")] = Path(
+        "paper.mcap"
+    ),
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
+) -> None:
+    """The paper's Section 5 scenario (five landmarks, circle, 500 Hz, 10 s)."""
+    with _errors():
+        n = write_simulation(simulate(PaperScenario()), output, force=force)
+    typer.echo(f"wrote {output} ({n} messages)")
+
+
+@simulate_app.command("figure8")
+def simulate_figure8(
+    output: Annotated[Path, typer.Option("-o", "--output", help="Output MCAP.")] = Path(
+        "figure8.mcap"
+    ),
+    duration: Annotated[float, typer.Option(help="Duration [s].")] = 30.0,
+    seed: Annotated[int, typer.Option(help="Random seed (noise and landmark layout).")] = 0,
+    landmarks: Annotated[int, typer.Option(help="Number of landmarks in the room.")] = 30,
+    imu_rate: Annotated[float, typer.Option(help="IMU rate [Hz].")] = 200.0,
+    frame_rate: Annotated[float, typer.Option(help="Landmark frame rate [Hz].")] = 20.0,
+    gyro_noise: Annotated[float, typer.Option(help="Gyro noise std [rad/s].")] = 0.005,
+    accel_noise: Annotated[float, typer.Option(help="Accelerometer noise std [m/s^2].")] = 0.05,
+    landmark_noise: Annotated[float, typer.Option(help="Landmark noise std [m].")] = 0.01,
+    gyro_bias: Annotated[
+        tuple[float, float, float], typer.Option(help="Constant gyro bias [rad/s].")
+    ] = (0.003, -0.002, 0.001),
+    accel_bias: Annotated[
+        tuple[float, float, float], typer.Option(help="Constant accelerometer bias [m/s^2].")
+    ] = (0.03, -0.02, 0.05),
+    fov: Annotated[float, typer.Option(help="Camera field of view (full cone) [deg].")] = 100.0,
+    max_range: Annotated[float, typer.Option(help="Camera range [m].")] = 8.0,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
+) -> None:
+    """A figure-eight flight in a room: field of view, noise, biases, 200/20 Hz."""
+    with _errors():
+        scenario = Figure8Scenario(
+            duration=duration,
+            seed=seed,
+            n_landmarks=landmarks,
+            imu_rate=imu_rate,
+            frame_rate=frame_rate,
+            gyro_noise=gyro_noise,
+            accel_noise=accel_noise,
+            landmark_noise=landmark_noise,
+            gyro_bias=gyro_bias,
+            accel_bias=accel_bias,
+            fov=fov,
+            max_range=max_range,
+        )
+        n = write_simulation(simulate(scenario), output, force=force)
+    typer.echo(f"wrote {output} ({n} messages)")
+
+
+def main() -> None:
+    """Console-script entry point; unexpected exceptions exit 70 with one line."""
+    try:
+        app()
+    except SystemExit:
+        raise
+    except Exception as err:
+        if "--debug" in sys.argv:
+            raise
+        typer.echo(f"lislam: internal error: {type(err).__name__}: {err}", err=True)
+        sys.exit(EXIT_INTERNAL)

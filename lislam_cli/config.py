@@ -1,0 +1,255 @@
+"""Run configuration: YAML in, a validated frozen ``RunConfig`` out.
+
+Unknown keys, wrong types and inadmissible values are ``ConfigError`` naming the key.
+With no file the defaults are chosen for real logs: ROS gravity (z up, 9.81 m/s^2),
+the normalised form, landmarks initialised from their first measurement.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from . import so3
+from .errors import ConfigError
+from .gains import ROS_GRAVITY, Gains, Gravity
+from .observer import LandmarkInit, ObserverForm, ObserverSettings
+
+__all__ = ["DEFAULT_GAINS", "InitialEstimate", "RunConfig", "TopicConfig", "load_config"]
+
+Array = NDArray[np.float64]
+
+DEFAULT_GAINS = Gains(k_R=0.5, k_v=2.0, k_x=2.0, k_p=2.0)
+
+
+@dataclass(frozen=True)
+class InitialEstimate:
+    """The observer's initial ``(R^, v^, x^)``; landmarks start from their first frame."""
+
+    rotation: tuple[tuple[float, ...], ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def R(self) -> Array:
+        return np.array(self.rotation, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class TopicConfig:
+    """Topic names; ``None`` means found by message type (see ``pipeline.resolve_topics``)."""
+
+    imu: str | None = None
+    landmarks: str | None = None
+    ground_truth_pose: str | None = None
+    ground_truth_velocity: str | None = None
+    ground_truth_map: str | None = None
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything ``lislam run`` needs besides the paths."""
+
+    observer: ObserverSettings = field(
+        default_factory=lambda: ObserverSettings(DEFAULT_GAINS, ROS_GRAVITY)
+    )
+    initial: InitialEstimate = field(default_factory=InitialEstimate)
+    topics: TopicConfig = field(default_factory=TopicConfig)
+    map_frame: str = "map"
+    reorder_window: float = 0.5  # [s] stamps may arrive this much out of order
+
+    def as_dict(self) -> dict[str, Any]:
+        """A plain, YAML-serialisable view (written into the output's metadata)."""
+        obs = self.observer
+        return {
+            "observer": {
+                "gains": {
+                    "k_R": obs.gains.k_R,
+                    "k_v": obs.gains.k_v,
+                    "k_x": obs.gains.k_x,
+                    "k_p": obs.gains.k_p,
+                },
+                "gravity": [float(c) for c in obs.gravity.vector],
+                "form": obs.form.value,
+                "landmark_init": obs.landmark_init.value,
+                "max_correction_dt": obs.max_correction_dt,
+            },
+            "initial": {
+                "rotation": [list(r) for r in self.initial.rotation],
+                "velocity": list(self.initial.velocity),
+                "position": list(self.initial.position),
+            },
+            "topics": {k: v for k, v in vars(self.topics).items() if v is not None},
+            "map_frame": self.map_frame,
+            "reorder_window": self.reorder_window,
+        }
+
+
+def _check_keys(section: str, data: Mapping[str, Any], allowed: set[str]) -> None:
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        where = f"{section}." if section else ""
+        raise ConfigError(
+            f"unknown config key {where}{unknown[0]} (allowed: {', '.join(sorted(allowed))})"
+        )
+
+
+def _mapping(key: str, value: Any) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"config key {key} must be a mapping, got {type(value).__name__}")
+    for k in value:
+        if not isinstance(k, str):
+            raise ConfigError(f"config key {key} has a non-string key {k!r}")
+    return value
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"config key {key} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"config key {key} must be finite, got {value!r}")
+    return float(value)
+
+
+def _vector(key: str, value: Any, size: int = 3) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) != size:
+        raise ConfigError(f"config key {key} must be a list of {size} numbers, got {value!r}")
+    return tuple(_number(f"{key}[{i}]", c) for i, c in enumerate(value))
+
+
+def _choice(key: str, value: Any, choices: list[str]) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise ConfigError(f"config key {key} must be one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
+def _gains(data: Mapping[str, Any]) -> Gains:
+    _check_keys("observer.gains", data, {"k_R", "k_v", "k_x", "k_p"})
+    values = {
+        name: _number(f"observer.gains.{name}", data.get(name, getattr(DEFAULT_GAINS, name)))
+        for name in ("k_R", "k_v", "k_x", "k_p")
+    }
+    try:
+        return Gains(**values)
+    except ConfigError as err:
+        raise ConfigError(f"config key observer.gains: {err}") from err
+
+
+def _observer(data: Mapping[str, Any]) -> ObserverSettings:
+    allowed = {"gains", "gravity", "form", "landmark_init", "max_correction_dt"}
+    _check_keys("observer", data, allowed)
+    gains = _gains(_mapping("observer.gains", data.get("gains", {})))
+    gravity = ROS_GRAVITY
+    if "gravity" in data:
+        vec = _vector("observer.gravity", data["gravity"])
+        try:
+            gravity = Gravity.from_vector((vec[0], vec[1], vec[2]))
+        except ConfigError as err:
+            raise ConfigError(f"config key observer.gravity: {err}") from err
+    form = ObserverForm(
+        _choice("observer.form", data.get("form", "normalised"), [f.value for f in ObserverForm])
+    )
+    init = LandmarkInit(
+        _choice(
+            "observer.landmark_init",
+            data.get("landmark_init", "measurement"),
+            [i.value for i in LandmarkInit],
+        )
+    )
+    max_dt = _number("observer.max_correction_dt", data.get("max_correction_dt", 0.1))
+    if max_dt <= 0.0:
+        raise ConfigError(f"config key observer.max_correction_dt must be > 0, got {max_dt}")
+    return ObserverSettings(gains, gravity, form, init, max_dt)
+
+
+def _rotation(data: Any) -> Array:
+    key = "initial.attitude"
+    m = _mapping(key, data)
+    if len(m) != 1:
+        raise ConfigError(
+            f"config key {key} needs exactly one of rotation_vector, quaternion_xyzw, rpy"
+        )
+    kind, value = next(iter(m.items()))
+    if kind == "rotation_vector":
+        return so3.exp(np.array(_vector(f"{key}.rotation_vector", value)))
+    if kind == "quaternion_xyzw":
+        q = np.array(_vector(f"{key}.quaternion_xyzw", value, 4))
+        if np.linalg.norm(q) < 1e-9:
+            raise ConfigError(f"config key {key}.quaternion_xyzw must be nonzero")
+        return so3.from_quaternion_xyzw(q)
+    if kind == "rpy":
+        r, p, y = _vector(f"{key}.rpy", value)
+        return so3.from_rpy(r, p, y)
+    raise ConfigError(
+        f"unknown config key {key}.{kind} (allowed: quaternion_xyzw, rotation_vector, rpy)"
+    )
+
+
+def _initial(data: Mapping[str, Any]) -> InitialEstimate:
+    _check_keys("initial", data, {"attitude", "velocity", "position"})
+    R = _rotation(data["attitude"]) if "attitude" in data else np.eye(3)
+    v = _vector("initial.velocity", data.get("velocity", [0.0, 0.0, 0.0]))
+    x = _vector("initial.position", data.get("position", [0.0, 0.0, 0.0]))
+    return InitialEstimate(
+        tuple(tuple(float(c) for c in row) for row in R),
+        (v[0], v[1], v[2]),
+        (x[0], x[1], x[2]),
+    )
+
+
+def _topics(data: Mapping[str, Any]) -> TopicConfig:
+    names = set(TopicConfig.__dataclass_fields__)
+    _check_keys("topics", data, names)
+    values: dict[str, str | None] = {}
+    for name, value in data.items():
+        if value is not None and not (isinstance(value, str) and value):
+            raise ConfigError(f"config key topics.{name} must be a topic name, got {value!r}")
+        values[name] = value
+    return TopicConfig(**values)
+
+
+def config_from_dict(data: Mapping[str, Any]) -> RunConfig:
+    """Validate a parsed YAML document (see ``docs/configuration.md``)."""
+    _check_keys("", data, {"observer", "initial", "topics", "map_frame", "reorder_window"})
+    window = _number("reorder_window", data.get("reorder_window", 0.5))
+    if window < 0.0:
+        raise ConfigError(f"config key reorder_window must be >= 0, got {window}")
+    map_frame = data.get("map_frame", "map")
+    if not isinstance(map_frame, str) or not map_frame:
+        raise ConfigError(f"config key map_frame must be a frame name, got {map_frame!r}")
+    return RunConfig(
+        observer=_observer(_mapping("observer", data.get("observer", {}))),
+        initial=_initial(_mapping("initial", data.get("initial", {}))),
+        topics=_topics(_mapping("topics", data.get("topics", {}))),
+        map_frame=map_frame,
+        reorder_window=window,
+    )
+
+
+def load_config(path: Path | None) -> RunConfig:
+    """Read and validate a YAML configuration file (``None``: the defaults)."""
+    if path is None:
+        return RunConfig()
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: cannot read config: {err}") from err
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML: {str(err).splitlines()[0]}") from err
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path}: a config file must be a YAML mapping")
+    try:
+        return config_from_dict(data)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from err

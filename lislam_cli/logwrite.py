@@ -1,0 +1,227 @@
+"""Writing MCAP files (ros2 profile, CDR messages, ros2msg schemas) atomically.
+
+The output goes to a temporary file next to the target and is renamed onto it only on
+success, so a failed run never leaves a partial file nor destroys an existing one. The
+bytes depend only on what is written: no wall clock, fixed compression (lz4, which
+rosbags already needs, so every MCAP reader of the stack can decompress it).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Self
+
+from mcap.writer import CompressionType, IndexType, Writer
+
+from . import schemas
+from .errors import OutputError
+from .messages import format_stamp
+
+__all__ = ["QOS_PROFILES", "McapLogWriter"]
+
+#: ``offered_qos_profiles`` channel metadata (required by the MCAP ros2 profile): one
+#: reliable, volatile publisher, in the form ``ros2 bag record`` of Humble writes.
+QOS_PROFILES = """\
+- history: 3
+  depth: 0
+  reliability: 1
+  durability: 2
+  deadline:
+    sec: 9223372036
+    nsec: 854775807
+  lifespan:
+    sec: 9223372036
+    nsec: 854775807
+  liveliness: 1
+  liveliness_lease_duration:
+    sec: 9223372036
+    nsec: 854775807
+  avoid_ros_namespace_conventions: false"""
+
+_LIBRARY = "lislam"
+_CHUNK_SIZE = 1024 * 1024
+_MAX_TIME = 2**64 - 1
+
+
+def _check_output(path: Path, force: bool, inputs: Iterable[str | os.PathLike[str]]) -> None:
+    """Raise OutputError if ``path`` may not be written."""
+    target = path.resolve()
+    for item in inputs:
+        source = Path(item).resolve()
+        if (
+            target == source
+            or source in target.parents
+            or (target.exists() and source.exists() and os.path.samefile(target, source))
+        ):
+            msg = f"{path}: refusing to overwrite the input {item}"
+            raise OutputError(msg)
+    if target.is_dir():
+        msg = f"{path}: is a directory"
+        raise OutputError(msg)
+    if target.exists() and not force:
+        msg = f"{path}: exists (use --force to overwrite it)"
+        raise OutputError(msg)
+    directory = target.parent
+    if not directory.is_dir():
+        msg = f"{path}: directory {directory} does not exist"
+        raise OutputError(msg)
+    if not os.access(directory, os.W_OK | os.X_OK):
+        msg = f"{path}: directory {directory} is not writable"
+        raise OutputError(msg)
+
+
+class McapLogWriter:
+    """A context manager writing one MCAP file; channels are made on first use.
+
+    >>> with McapLogWriter("out.mcap", force=True) as out:  # doctest: +SKIP
+    ...     out.write("/imu", schemas.IMU, msg, stamp_ns)
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        force: bool = False,
+        inputs: Iterable[str | os.PathLike[str]] = (),
+    ) -> None:
+        """Check that ``path`` may be written (not an input, absent unless ``force``)."""
+        self._path = Path(path)
+        _check_output(self._path, force, inputs)
+        self._tmp = self._path.resolve().parent / f".{self._path.name}.tmp-{os.getpid()}"
+        self._file: IO[bytes] | None = None
+        self._writer: Writer | None = None
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, tuple[str, int]] = {}
+        self._used = False
+
+    @property
+    def path(self) -> Path:
+        """The file that is written (it appears on a clean exit)."""
+        return self._path
+
+    def __enter__(self) -> Self:
+        """Open the temporary file and write the MCAP header."""
+        if self._used:
+            msg = f"{self._path}: a writer can be used only once"
+            raise OutputError(msg)
+        self._used = True
+        try:
+            self._file = self._tmp.open("wb")
+            self._writer = Writer(
+                self._file,
+                chunk_size=_CHUNK_SIZE,
+                compression=CompressionType.LZ4,
+                index_types=IndexType.ALL,
+            )
+            self._writer.start(profile="ros2", library=_LIBRARY)
+        except OSError as err:
+            self._discard()
+            msg = f"{self._path}: cannot write {self._tmp.name}: {err.strerror or err}"
+            raise OutputError(msg) from err
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        """Finish and rename onto ``path``; on an exception delete the temporary file."""
+        if exc_type is not None:
+            self._discard()
+            return
+        try:
+            finish: Callable[[], None] = self._require().finish  # untyped in mcap
+            finish()
+            file, self._file, self._writer = self._file, None, None
+            if file is not None:
+                file.close()
+            os.replace(self._tmp, self._path)
+        except OSError as err:
+            self._discard()
+            msg = f"{self._path}: cannot write: {err.strerror or err}"
+            raise OutputError(msg) from err
+
+    def _discard(self) -> None:
+        """Close and delete the temporary file (errors ignored: a failure is in flight)."""
+        file, self._file, self._writer = self._file, None, None
+        if file is not None:
+            with contextlib.suppress(OSError):
+                file.close()
+        with contextlib.suppress(OSError):
+            self._tmp.unlink(missing_ok=True)
+
+    def _require(self) -> Writer:
+        if self._writer is None:
+            msg = f"{self._path}: writer is not open (use it in a with statement)"
+            raise OutputError(msg)
+        return self._writer
+
+    def _channel(self, topic: str, typename: str) -> int:
+        """The channel of ``topic``, registering it (and its schema) on first use."""
+        known = self._channels.get(topic)
+        if known is not None:
+            if known[0] != typename:
+                msg = f"{self._path}: topic {topic} has type {known[0]}, not {typename}"
+                raise OutputError(msg)
+            return known[1]
+        writer = self._require()
+        schema_id = self._schemas.get(typename)
+        if schema_id is None:
+            try:
+                text = schemas.msgdef(typename)
+            except Exception as err:
+                msg = f"{self._path}: unknown message type {typename} for topic {topic}"
+                raise OutputError(msg) from err
+            schema_id = writer.register_schema(typename, "ros2msg", text.encode())
+            self._schemas[typename] = schema_id
+        channel_id: int = writer.register_channel(
+            topic, "cdr", schema_id, {"offered_qos_profiles": QOS_PROFILES}
+        )
+        self._channels[topic] = (typename, channel_id)
+        return channel_id
+
+    def write(self, topic: str, typename: str, msg: Any, stamp_ns: int) -> None:
+        """Serialise ``msg`` (a ``typename`` object) to CDR and write it at ``stamp_ns``."""
+        actual = getattr(type(msg), "__msgtype__", typename)
+        if actual != typename:
+            text = f"{self._path}: topic {topic}: message is a {actual}, not a {typename}"
+            raise OutputError(text)
+        try:
+            data = bytes(schemas.typestore().serialize_cdr(msg, typename))
+        except Exception as err:
+            text = (
+                f"{self._path}: topic {topic} at {format_stamp(stamp_ns)}: "
+                f"cannot serialise {typename}: {err}"
+            )
+            raise OutputError(text) from err
+        self.write_raw(topic, typename, data, stamp_ns)
+
+    def write_raw(self, topic: str, typename: str, data: bytes, stamp_ns: int) -> None:
+        """Write pre-serialised CDR ``data`` with log and publish time ``stamp_ns``."""
+        if not 0 <= stamp_ns <= _MAX_TIME:
+            msg = f"{self._path}: topic {topic}: stamp {stamp_ns} ns is outside [0, 2^64)"
+            raise OutputError(msg)
+        channel_id = self._channel(topic, typename)
+        try:
+            self._require().add_message(
+                channel_id, log_time=stamp_ns, data=data, publish_time=stamp_ns
+            )
+        except OSError as err:
+            msg = f"{self._path}: cannot write: {err.strerror or err}"
+            raise OutputError(msg) from err
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """Write an MCAP metadata record ``name`` with string keys and values."""
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
+            msg = f"{self._path}: metadata {name}: keys and values must be strings"
+            raise OutputError(msg)
+        try:
+            self._require().add_metadata(name, dict(data))
+        except OSError as err:
+            msg = f"{self._path}: cannot write: {err.strerror or err}"
+            raise OutputError(msg) from err

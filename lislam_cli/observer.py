@@ -1,0 +1,240 @@
+"""The synchronous observer of Theorem 1, discretised for logs (``docs/observer.md``).
+
+The continuous observer (component form after Theorem 1) is split into
+
+* propagation with the IMU: the exact flow of eq. (2) for the body-frame input held
+  constant between two IMU stamps (zero-order hold); the flow preserves ``SE_{n+2}(3)``;
+* correction at a landmark frame: ``X^ <- Z exp(h Delta) Z^-1 X^`` (eq. (12)'s term
+  ``Z Delta Z^-1 X^`` integrated exactly over ``h`` with ``Delta`` frozen), where ``h`` is
+  the time since the previous correction. Its rotational part is the rigid rotation
+  ``Q = exp(h Omega_Delta)`` acting on ``R^``, ``v^ - v_Z``, ``x^ - x_Z`` and every ``p^_i``.
+
+On the error this is a Lie-Trotter splitting of eq. (14): propagation leaves the error
+dynamics ``dE/dt = [Gamma, E]`` exact, the correction is the exact ``E <- E exp(-h Delta)``.
+
+Two forms (``ObserverForm``): ``SUM`` is the paper's (innovations summed over the ``m``
+landmarks of the frame, ``Z`` of eq. (17) with ``n = m``); ``NORMALISED`` divides the
+robot-state gains ``k_R, k_v, k_x`` by ``m`` so that ``n k`` and with it ``Z`` stay constant
+when visibility changes. Landmarks not in a frame get only the rigid rotation.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import so3
+from .errors import ObserverError
+from .gains import Gains, Gravity
+
+__all__ = [
+    "Correction",
+    "LandmarkInit",
+    "ObserverForm",
+    "ObserverSettings",
+    "ObserverState",
+    "correct",
+    "effective_gains",
+    "initial_state",
+    "propagate",
+    "v_z_columns",
+]
+
+Array = NDArray[np.float64]
+IdArray = NDArray[np.int64]
+
+
+class ObserverForm(enum.Enum):
+    """How the innovations of a frame are combined (see the module docstring)."""
+
+    SUM = "sum"
+    NORMALISED = "normalised"
+
+
+class LandmarkInit(enum.Enum):
+    """How a landmark seen for the first time is initialised."""
+
+    MEASUREMENT = "measurement"  # p^ = x^ + R^ y: zero innovation at first sight
+    ZERO = "zero"  # p^ = 0, as in the paper's Section 5
+
+
+@dataclass(frozen=True)
+class ObserverSettings:
+    """Everything the observer equations need besides the state."""
+
+    gains: Gains
+    gravity: Gravity
+    form: ObserverForm = ObserverForm.NORMALISED
+    landmark_init: LandmarkInit = LandmarkInit.MEASUREMENT
+    max_correction_dt: float = 0.1  # [s] cap on h after a gap without frames
+
+
+@dataclass(frozen=True)
+class ObserverState:
+    """The observer state ``X^ = (R^, v^, x^, p^_i)`` at ``stamp_ns`` (eq. (10)).
+
+    ``ids[j]`` is the landmark id of row ``j`` of ``p`` (shape ``(N, 3)``), in the order
+    the landmarks were discovered.
+    """
+
+    stamp_ns: int
+    R: Array
+    v: Array
+    x: Array
+    ids: IdArray
+    p: Array
+
+    def landmark_index(self) -> dict[int, int]:
+        """Map from landmark id to its row in ``p``."""
+        return {int(i): j for j, i in enumerate(self.ids)}
+
+
+@dataclass(frozen=True)
+class Correction:
+    """What a landmark frame did: the innovation ``r_i = R^ (y_i - y^_i)`` and terms."""
+
+    stamp_ns: int
+    ids: IdArray
+    innovations: Array  # (m, 3), world frame, before the correction
+    omega_delta: Array  # Omega_Delta of eq. (18)
+    h: float  # [s] the duration the correction was applied for
+    new_ids: IdArray  # landmarks initialised by this frame
+
+
+def initial_state(
+    stamp_ns: int,
+    R: Array | None = None,
+    v: Array | None = None,
+    x: Array | None = None,
+) -> ObserverState:
+    """An estimate with no landmark (identity attitude and zeros unless given)."""
+    return ObserverState(
+        stamp_ns=stamp_ns,
+        R=np.eye(3) if R is None else np.asarray(R, dtype=np.float64).copy(),
+        v=np.zeros(3) if v is None else np.asarray(v, dtype=np.float64).copy(),
+        x=np.zeros(3) if x is None else np.asarray(x, dtype=np.float64).copy(),
+        ids=np.zeros(0, dtype=np.int64),
+        p=np.zeros((0, 3)),
+    )
+
+
+def propagate(
+    state: ObserverState, gyro: Array, accel: Array, stamp_ns: int, gravity: Gravity
+) -> ObserverState:
+    """Flow eq. (2) from ``state.stamp_ns`` to ``stamp_ns`` with the input held constant.
+
+    ``R+ = R exp(Omega h)``, ``v+ = v + R Gamma1 a h + g h``,
+    ``x+ = x + v h + R Gamma2 a h^2 + g h^2 / 2``: exact for a constant body-frame input.
+    """
+    if stamp_ns < state.stamp_ns:
+        raise ObserverError(f"cannot propagate backwards from {state.stamp_ns} ns to {stamp_ns} ns")
+    h = (stamp_ns - state.stamp_ns) * 1e-9
+    if h == 0.0:
+        return state
+    phi = gyro * h
+    g = gravity.vector
+    return ObserverState(
+        stamp_ns=stamp_ns,
+        R=state.R @ so3.exp(phi),
+        v=state.v + (state.R @ (so3.gamma1(phi) @ accel)) * h + g * h,
+        x=state.x
+        + state.v * h
+        + (state.R @ (so3.gamma2(phi) @ accel)) * (h * h)
+        + g * (0.5 * h * h),
+        ids=state.ids,
+        p=state.p,
+    )
+
+
+def effective_gains(settings: ObserverSettings, m: int) -> Gains:
+    """The per-landmark gains for a frame of ``m`` landmarks (``k/m`` when normalised)."""
+    if settings.form is ObserverForm.NORMALISED:
+        return settings.gains.scaled(1.0 / m)
+    if not settings.gains.admissible(m):
+        raise ObserverError(
+            f"gains violate k_p + n k_x > 0 for n = {m} landmarks (Theorem 1): "
+            f"k_p = {settings.gains.k_p}, k_x = {settings.gains.k_x}"
+        )
+    return settings.gains
+
+
+def v_z_columns(gains: Gains, m: int, gravity: Gravity) -> tuple[Array, Array]:
+    """``v_Z`` and ``x_Z`` of eq. (17) for ``m`` landmarks (``p_Zi = 0``)."""
+    g = gravity.vector
+    v_z = (gains.k_p + m * gains.k_x) / (m * gains.k_v) * g
+    x_z = g / (m * gains.k_v)
+    return v_z, x_z
+
+
+def _add_landmarks(
+    state: ObserverState, ids: IdArray, positions: Array, init: LandmarkInit
+) -> tuple[ObserverState, IdArray]:
+    known = state.landmark_index()
+    fresh = [j for j, i in enumerate(ids) if int(i) not in known]
+    if not fresh:
+        return state, np.zeros(0, dtype=np.int64)
+    new_ids = ids[fresh]
+    if init is LandmarkInit.MEASUREMENT:
+        new_p = state.x + positions[fresh] @ state.R.T
+    else:
+        new_p = np.zeros((len(fresh), 3))
+    grown = ObserverState(
+        stamp_ns=state.stamp_ns,
+        R=state.R,
+        v=state.v,
+        x=state.x,
+        ids=np.concatenate([state.ids, new_ids]),
+        p=np.concatenate([state.p, new_p]),
+    )
+    return grown, new_ids
+
+
+def correct(
+    state: ObserverState,
+    ids: IdArray,
+    positions: Array,
+    h: float,
+    settings: ObserverSettings,
+) -> tuple[ObserverState, Correction]:
+    """Apply one landmark frame ``y_i = positions[j]`` (body frame) for a duration ``h``.
+
+    Implements ``X^ <- Z exp(h Delta) Z^-1 X^`` with ``Delta`` of eq. (18):
+    ``Omega_Delta = k_R d x sum_i r_i``, ``W_Delta = (r_1 .. r_m) K`` (columns
+    ``-k_v sum r``, ``-k_x sum r``, ``k_p r_i``), ``r_i = R^ (y_i - y^_i)``.
+    """
+    m = len(ids)
+    if m == 0 or h <= 0.0:
+        state, new_ids = _add_landmarks(state, ids, positions, settings.landmark_init)
+        empty = np.zeros((0, 3))
+        return state, Correction(state.stamp_ns, ids, empty, np.zeros(3), 0.0, new_ids)
+    if len(np.unique(ids)) != m:
+        raise ObserverError("duplicate landmark ids in one frame")
+    state, new_ids = _add_landmarks(state, ids, positions, settings.landmark_init)
+    index = state.landmark_index()
+    rows = np.fromiter((index[int(i)] for i in ids), dtype=np.intp, count=m)
+
+    # r_i = R^ y_i - (p^_i - x^) = R^ (y_i - y^_i)
+    r = positions @ state.R.T - (state.p[rows] - state.x)
+    gains = effective_gains(settings, m)
+    s = r.sum(axis=0)
+    d = settings.gravity.d
+    omega = gains.k_R * np.cross(d, s)
+    v_z, x_z = v_z_columns(gains, m, settings.gravity)
+
+    phi = omega * h
+    Q = so3.exp(phi)
+    J = so3.gamma1(phi) * h
+    w_p = np.zeros_like(state.p)
+    w_p[rows] = gains.k_p * r
+    new = ObserverState(
+        stamp_ns=state.stamp_ns,
+        R=Q @ state.R,
+        v=v_z + Q @ (state.v - v_z) - J @ (gains.k_v * s),
+        x=x_z + Q @ (state.x - x_z) - J @ (gains.k_x * s),
+        ids=state.ids,
+        p=state.p @ Q.T + w_p @ J.T,
+    )
+    return new, Correction(state.stamp_ns, ids, r, omega, h, new_ids)

@@ -1,0 +1,263 @@
+"""The discretised observer against the paper's equations (Theorem 1, component form)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lislam_cli import so3, theory
+from lislam_cli.errors import ObserverError
+from lislam_cli.gains import PAPER_GRAVITY, ROS_GRAVITY, Gains, Gravity
+from lislam_cli.observer import (
+    LandmarkInit,
+    ObserverForm,
+    ObserverSettings,
+    ObserverState,
+    correct,
+    initial_state,
+    propagate,
+)
+
+GRAVITIES = [PAPER_GRAVITY, ROS_GRAVITY, Gravity.from_vector((1.0, -2.0, 9.0))]
+
+
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    return so3.exp(rng.uniform(-np.pi, np.pi, 3) * 0.5)
+
+
+def _state(rng: np.random.Generator, n: int) -> ObserverState:
+    return ObserverState(
+        stamp_ns=0,
+        R=_rotation(rng),
+        v=rng.normal(size=3),
+        x=rng.normal(size=3),
+        ids=np.arange(10, 10 + n, dtype=np.int64),
+        p=rng.normal(size=(n, 3)) * 3,
+    )
+
+
+def _gains(rng: np.random.Generator) -> Gains:
+    k = rng.uniform(0.2, 5.0, 4)
+    return Gains(k_R=k[0], k_v=k[1], k_x=k[2], k_p=k[3])
+
+
+def _matrix(state: ObserverState) -> np.ndarray:
+    """X^ in SE_{n+2}(3) (eq. (lie-group_notation))."""
+    n = len(state.ids)
+    X = np.eye(3 + n + 2)
+    X[:3, :3] = state.R
+    X[:3, 3:] = theory.translation_matrix(state.v, state.x, state.p)
+    return X
+
+
+def _expm(m: np.ndarray) -> np.ndarray:
+    """Matrix exponential by scaling and squaring of a Taylor series (test-only)."""
+    s = max(0, int(np.ceil(np.log2(max(np.abs(m).sum(), 1e-16)))) + 4)
+    a = m / 2**s
+    out, term = np.eye(len(m)), np.eye(len(m))
+    for k in range(1, 30):
+        term = term @ a / k
+        out = out + term
+    for _ in range(s):
+        out = out @ out
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.integers(1, 7),
+    st.sampled_from(GRAVITIES),
+    st.sampled_from(list(ObserverForm)),
+)
+def test_correction_is_group_exponential(
+    seed: int, n: int, gravity: Gravity, form: ObserverForm
+) -> None:
+    """X^+ = Z exp(h Delta) Z^-1 X^ with Delta of eq. (18), computed with matrices."""
+    rng = np.random.default_rng(seed)
+    state = _state(rng, n)
+    gains = _gains(rng)
+    settings_ = ObserverSettings(gains, gravity, form)
+    y = rng.normal(size=(n, 3)) * 3
+    h = float(rng.uniform(0.001, 0.2))
+    new, corr = correct(state, state.ids, y, h, settings_)
+
+    eff = gains.scaled(1.0 / n) if form is ObserverForm.NORMALISED else gains
+    Y = y.T
+    Y_hat = state.R.T @ (state.p - state.x).T
+    innov = state.R @ (Y - Y_hat)
+    omega = eff.k_R * np.cross(gravity.d, innov @ np.ones(n))
+    W = innov @ theory.k_matrix(eff, n)
+    Delta = np.zeros((n + 5, n + 5))
+    Delta[:3, :3] = so3.hat(omega)
+    Delta[:3, 3:] = W
+    Z = np.eye(n + 5)
+    Z[:3, 3:] = theory.v_z(eff, n, gravity)
+    expected = Z @ _expm(h * Delta) @ np.linalg.inv(Z) @ _matrix(state)
+    assert np.allclose(_matrix(new), expected, atol=1e-9)
+    assert np.allclose(corr.innovations, innov.T)
+    assert np.allclose(corr.omega_delta, omega)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 6), st.sampled_from(GRAVITIES))
+def test_correction_rate_is_component_form(seed: int, n: int, gravity: Gravity) -> None:
+    """(correct(h) - identity)/h -> the correction terms of the component form."""
+    rng = np.random.default_rng(seed)
+    state = _state(rng, n)
+    gains = _gains(rng)
+    truth = _state(rng, n)
+    y = (truth.p - truth.x) @ truth.R
+    h = 1e-9
+    new, _ = correct(state, state.ids, y, h, ObserverSettings(gains, gravity, ObserverForm.SUM))
+    zero = np.zeros(3)
+    field = theory.observer_vector_field(
+        truth.R,
+        truth.v,
+        truth.x,
+        truth.p,
+        state.R,
+        state.v,
+        state.x,
+        state.p,
+        zero,
+        zero,
+        gains,
+        gravity,
+    )
+    # with zero inputs the vector field holds only gravity and v^ besides the corrections
+    assert np.allclose((new.R - state.R) / h, field.rotation, rtol=1e-4, atol=1e-4)
+    assert np.allclose((new.v - state.v) / h, field.velocity - gravity.vector, rtol=1e-4, atol=1e-4)
+    assert np.allclose((new.x - state.x) / h, field.position - state.v, rtol=1e-4, atol=1e-4)
+    assert np.allclose((new.p - state.p) / h, field.landmarks, rtol=1e-4, atol=1e-4)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(GRAVITIES))
+def test_propagation_is_an_exact_flow(seed: int, gravity: Gravity) -> None:
+    """Constant input: one step equals a hundred steps, and matches the ODE (eq. (2))."""
+    rng = np.random.default_rng(seed)
+    state = _state(rng, 2)
+    gyro, accel = rng.normal(size=3), rng.normal(size=3) * 5
+    t = 10**9 // 2
+    one = propagate(state, gyro, accel, t, gravity)
+    many = state
+    for k in range(1, 101):
+        many = propagate(many, gyro, accel, k * t // 100, gravity)
+    for a, b in ((one.R, many.R), (one.v, many.v), (one.x, many.x)):
+        assert np.allclose(a, b, atol=1e-11)
+    assert one.p is state.p
+    fld = theory.system_vector_field(state.R, state.v, state.x, state.p, gyro, accel, gravity)
+    eps = 1e-6
+    short = propagate(state, gyro, accel, 1000, gravity)  # 1 microsecond
+    assert np.allclose((short.R - state.R) / eps, fld.rotation, atol=1e-5)
+    assert np.allclose((short.v - state.v) / eps, fld.velocity, atol=1e-5)
+    assert np.allclose((short.x - state.x) / eps, fld.position, atol=1e-5)
+
+
+def test_propagation_reproduces_the_paper_circle() -> None:
+    R = np.eye(3)
+    state = initial_state(0, R, np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 1.0]))
+    gyro, accel = np.array([0.0, 0.0, 1.0]), np.array([-1.0, 0.0, -9.81])
+    for k in range(1, 501):
+        state = propagate(state, gyro, accel, k * 2_000_000, PAPER_GRAVITY)
+    t = 1.0
+    assert np.allclose(state.x, [np.cos(t), np.sin(t), 1.0], atol=1e-12)
+    assert np.allclose(state.v, [-np.sin(t), np.cos(t), 0.0], atol=1e-12)
+    assert np.allclose(state.R, so3.exp(np.array([0.0, 0.0, t])), atol=1e-12)
+
+
+def test_propagation_refuses_to_go_back() -> None:
+    with pytest.raises(ObserverError):
+        propagate(initial_state(10), np.zeros(3), np.zeros(3), 5, ROS_GRAVITY)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 8))
+def test_unseen_landmarks_only_rotate_and_new_ones_start_at_measurement(seed: int, n: int) -> None:
+    rng = np.random.default_rng(seed)
+    state = _state(rng, n)
+    settings_ = ObserverSettings(_gains(rng), ROS_GRAVITY)
+    seen = np.array([0], dtype=np.intp)
+    ids = np.concatenate([state.ids[seen], np.array([999], dtype=np.int64)])
+    y = rng.normal(size=(2, 3))
+    new, corr = correct(state, ids, y, 0.05, settings_)
+    Q = new.R @ state.R.T
+    assert np.allclose(new.p[1:n], state.p[1:n] @ Q.T, atol=1e-12)
+    assert list(corr.new_ids) == [999]
+    assert list(new.ids) == [*state.ids, 999]
+    # the new landmark entered with zero innovation, then was only rotated
+    assert np.allclose(corr.innovations[1], 0.0, atol=1e-12)
+    assert np.allclose(new.p[n], Q @ (state.x + state.R @ y[1]), atol=1e-12)
+
+
+def test_zero_init_starts_landmarks_at_origin() -> None:
+    settings_ = ObserverSettings(
+        Gains(2, 2, 1, 4), PAPER_GRAVITY, ObserverForm.SUM, LandmarkInit.ZERO
+    )
+    state, corr = correct(initial_state(0), np.array([3, 4]), np.ones((2, 3)), 0.0, settings_)
+    assert np.allclose(state.p, 0.0)
+    assert list(corr.new_ids) == [3, 4]
+
+
+@given(st.integers(1, 50), st.integers(1, 50), st.sampled_from(GRAVITIES))
+def test_normalised_form_keeps_z_constant(m1: int, m2: int, gravity: Gravity) -> None:
+    gains = Gains(0.7, 2.0, 1.5, 3.0)
+    z1 = theory.v_z(gains.scaled(1.0 / m1), m1, gravity)[:, :2]
+    z2 = theory.v_z(gains.scaled(1.0 / m2), m2, gravity)[:, :2]
+    assert np.allclose(z1, z2)
+
+
+def test_sum_form_rejects_inadmissible_n() -> None:
+    settings_ = ObserverSettings(Gains(1.0, 1.0, -1.0, 2.5), ROS_GRAVITY, ObserverForm.SUM)
+    state = _state(np.random.default_rng(0), 3)
+    correct(state, state.ids[:2], np.zeros((2, 3)), 0.01, settings_)  # 2.5 - 2 > 0
+    with pytest.raises(ObserverError, match="k_p \\+ n k_x"):
+        correct(state, state.ids, np.zeros((3, 3)), 0.01, settings_)  # 2.5 - 3 < 0
+
+
+def test_duplicate_ids_are_an_error() -> None:
+    state = _state(np.random.default_rng(1), 3)
+    with pytest.raises(ObserverError, match="duplicate"):
+        correct(
+            state,
+            np.array([10, 10]),
+            np.zeros((2, 3)),
+            0.01,
+            ObserverSettings(Gains(1, 1, 1, 1), ROS_GRAVITY),
+        )
+
+
+def _run_equal_rates(seed: int, n: int, gravity: Gravity, steps: int) -> list[float]:
+    """Truth and observer at 500 Hz (the paper's setting); L at every step."""
+    rng = np.random.default_rng(seed)
+    gains = Gains(*rng.uniform(0.5, 4.0, 4))
+    settings_ = ObserverSettings(gains, gravity, ObserverForm.SUM, LandmarkInit.ZERO)
+    truth = _state(rng, n)
+    est = initial_state(0, _rotation(rng))
+    est, _ = correct(est, truth.ids, (truth.p - truth.x) @ truth.R, 0.0, settings_)
+    gyro, accel = rng.normal(size=3) * 0.5, rng.normal(size=3) - gravity.vector @ truth.R
+    dt = 2_000_000
+    values = []
+    for k in range(1, steps + 1):
+        values.append(
+            theory.lyapunov_of_states(
+                truth.R, truth.v, truth.x, truth.p, est.R, est.v, est.x, est.p, gains, gravity
+            )
+        )
+        y = (truth.p - truth.x) @ truth.R
+        est, _ = correct(est, truth.ids, y, dt * 1e-9, settings_)
+        est = propagate(est, gyro, accel, k * dt, gravity)
+        truth = propagate(truth, gyro, accel, k * dt, gravity)
+    return values
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 6), st.sampled_from(GRAVITIES))
+def test_discrete_lyapunov_decreases_at_equal_rates(seed: int, n: int, gravity: Gravity) -> None:
+    values = np.array(_run_equal_rates(seed, n, gravity, 400))
+    steps = np.diff(values)
+    assert np.all(steps <= 1e-12 * values[0]), steps.max()
+    assert values[-1] < values[0]
