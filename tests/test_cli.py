@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from lislam_cli import __version__
+from lislam_cli import __version__, messages, schemas
 from lislam_cli.cli import EXIT_CODES, app
+from lislam_cli.events import ImuSample
+from lislam_cli.logwrite import McapLogWriter
 
 ROOT = Path(__file__).resolve().parent.parent
 runner = CliRunner()
@@ -106,12 +108,14 @@ def test_two_runs_are_byte_identical(short_log: Path, tmp_path: Path) -> None:
         ("observer: {gains: {k_R: 1}\n", "not valid YAML"),
     ],
 )
-def test_bad_config_is_a_usage_error(short_log: Path, tmp_path: Path, text: str,
-                                     needle: str) -> None:
+def test_bad_config_is_a_usage_error(
+    short_log: Path, tmp_path: Path, text: str, needle: str
+) -> None:
     cfg = tmp_path / "bad.yaml"
     cfg.write_text(text, encoding="utf-8")
-    res = runner.invoke(app, ["run", str(short_log), "-o", str(tmp_path / "o.mcap"),
-                              "--config", str(cfg)])
+    res = runner.invoke(
+        app, ["run", str(short_log), "-o", str(tmp_path / "o.mcap"), "--config", str(cfg)]
+    )
     assert res.exit_code == 2, res.output
     assert needle in res.output
     assert str(cfg) in res.output
@@ -133,10 +137,6 @@ def test_missing_and_unreadable_logs(tmp_path: Path) -> None:
 
 def test_log_without_landmarks_says_so(tmp_path: Path) -> None:
     """A log with only an IMU stream: one line, exit code 3, no output file."""
-    from lislam_cli import messages, schemas
-    from lislam_cli.events import ImuSample
-    from lislam_cli.logwrite import McapLogWriter
-
     log = tmp_path / "imu_only.mcap"
     with McapLogWriter(log) as w:
         for k in range(10):

@@ -150,8 +150,8 @@ def test_propagation_is_an_exact_flow(seed: int, gravity: Gravity) -> None:
         assert np.allclose(a, b, atol=1e-11)
     assert one.p is state.p
     fld = theory.system_vector_field(state.R, state.v, state.x, state.p, gyro, accel, gravity)
-    eps = 1e-6
-    short = propagate(state, gyro, accel, 1000, gravity)  # 1 microsecond
+    eps = 1e-7
+    short = propagate(state, gyro, accel, 100, gravity)  # 100 ns
     assert np.allclose((short.R - state.R) / eps, fld.rotation, atol=1e-5)
     assert np.allclose((short.v - state.v) / eps, fld.velocity, atol=1e-5)
     assert np.allclose((short.x - state.x) / eps, fld.position, atol=1e-5)

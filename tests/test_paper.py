@@ -125,7 +125,6 @@ def test_paper_through_files(tmp_path: Path) -> None:
     assert np.all(rows[-1][3] < 1e-4)
 
 
-
 def test_initial_attitude_is_the_papers() -> None:
     cfg = load_config(PAPER_YAML)
     expected = so3.exp(0.25 * np.pi * np.ones(3))

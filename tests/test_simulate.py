@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
-from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from typer.testing import CliRunner
 
 from lislam_cli import so3
@@ -50,8 +51,9 @@ def test_paper_truth_satisfies_the_dynamics() -> None:
 
 def test_camera_visibility() -> None:
     sc = Figure8Scenario(fov=90.0, max_range=5.0)
-    ahead = np.array([[3.0, 0.0, 0.0], [3.0, 2.0, 0.0], [3.0, 3.5, 0.0], [-3.0, 0.0, 0.0],
-                      [6.0, 0.0, 0.0]])
+    ahead = np.array(
+        [[3.0, 0.0, 0.0], [3.0, 2.0, 0.0], [3.0, 3.5, 0.0], [-3.0, 0.0, 0.0], [6.0, 0.0, 0.0]]
+    )
     assert camera_visible(sc, ahead).tolist() == [True, True, False, False, False]
 
 
@@ -122,8 +124,8 @@ def test_logs_read_without_lislam(tmp_path: Path) -> None:
         schema = topics["/landmarks"]
         store.register(_types_from_ros2msg(schema.name, schema.data.decode()))
         frames = 0
-        for _, channel, message in reader.iter_messages(topics=["/landmarks"]):
-            msg = store.deserialize_cdr(message.data, "lislam_msgs/msg/LandmarkArray")
+        for _, _channel, message in reader.iter_messages(topics=["/landmarks"]):
+            msg: Any = store.deserialize_cdr(message.data, "lislam_msgs/msg/LandmarkArray")
             assert msg.header.frame_id == "imu"
             assert all(lm.id >= 1 for lm in msg.landmarks)
             frames += 1
@@ -136,9 +138,9 @@ def test_logs_read_without_lislam(tmp_path: Path) -> None:
     assert counts["/groundtruth/landmarks"] == 1
 
 
-def _types_from_ros2msg(name: str, text: str) -> dict[str, object]:
+def _types_from_ros2msg(name: str, text: str) -> dict[str, Any]:
     """Parse a concatenated ros2msg schema (the MCAP ros2 profile) with rosbags."""
-    types: dict[str, object] = {}
+    types: dict[str, Any] = {}
     parts = text.split("=" * 80 + "\n")
     types.update(get_types_from_msg(parts[0], name))
     for part in parts[1:]:
