@@ -16,6 +16,7 @@ from rosbags.typesys.store import Typestore
 
 __all__ = [
     "IMU",
+    "INNOVATION",
     "LANDMARK",
     "LANDMARK_ARRAY",
     "LISLAM_TYPES",
@@ -36,9 +37,10 @@ VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
 LANDMARK = "lislam_msgs/msg/Landmark"
 LANDMARK_ARRAY = "lislam_msgs/msg/LandmarkArray"
 OBSERVER_ERRORS = "lislam_msgs/msg/ObserverErrors"
+INNOVATION = "lislam_msgs/msg/Innovation"  # proposed output topic /lislam/innovation
 
 #: The types defined by ``schemas/lislam_msgs/msg/*.msg``.
-LISLAM_TYPES = (LANDMARK, LANDMARK_ARRAY, OBSERVER_ERRORS)
+LISLAM_TYPES = (LANDMARK, LANDMARK_ARRAY, OBSERVER_ERRORS, INNOVATION)
 
 
 def _schema_root() -> Traversable:
