@@ -20,13 +20,16 @@ from numpy.typing import NDArray
 from . import so3
 from .errors import ConfigError
 from .gains import ROS_GRAVITY, Gains, Gravity
-from .observer import LandmarkInit, ObserverForm, ObserverSettings
+from .observer import BiasSettings, GateSettings, LandmarkInit, ObserverForm, ObserverSettings
 
 __all__ = ["DEFAULT_GAINS", "InitialEstimate", "RunConfig", "TopicConfig", "load_config"]
 
 Array = NDArray[np.float64]
 
-DEFAULT_GAINS = Gains(k_R=0.5, k_v=2.0, k_x=2.0, k_p=2.0)
+DEFAULT_GAINS = Gains(k_R=2.0, k_v=2.0, k_x=2.0, k_p=2.0)
+# Chosen on semi-real EuRoC logs (benchmarks/robustness.py, docs/robustness.md).
+DEFAULT_BIAS = BiasSettings(k_tilt=0.1, k_map=0.3, k_accel=1.0, gyro_max=0.2, accel_max=0.5)
+DEFAULT_GATE = GateSettings(factor=5.0, min_distance=0.5, reinit_after=3)
 
 
 @dataclass(frozen=True)
@@ -58,7 +61,9 @@ class RunConfig:
     """Everything ``lislam run`` needs besides the paths."""
 
     observer: ObserverSettings = field(
-        default_factory=lambda: ObserverSettings(DEFAULT_GAINS, ROS_GRAVITY)
+        default_factory=lambda: ObserverSettings(
+            DEFAULT_GAINS, ROS_GRAVITY, bias=DEFAULT_BIAS, gate=DEFAULT_GATE
+        )
     )
     initial: InitialEstimate = field(default_factory=InitialEstimate)
     topics: TopicConfig = field(default_factory=TopicConfig)
@@ -80,6 +85,19 @@ class RunConfig:
                 "form": obs.form.value,
                 "landmark_init": obs.landmark_init.value,
                 "max_correction_dt": obs.max_correction_dt,
+                "bias": {
+                    "k_tilt": obs.bias.k_tilt,
+                    "k_yaw": obs.bias.k_yaw,
+                    "k_map": obs.bias.k_map,
+                    "k_accel": obs.bias.k_accel,
+                    "gyro_max": obs.bias.gyro_max,
+                    "accel_max": obs.bias.accel_max,
+                },
+                "gate": {
+                    "factor": obs.gate.factor,
+                    "min_distance": obs.gate.min_distance,
+                    "reinit_after": obs.gate.reinit_after,
+                },
             },
             "initial": {
                 "rotation": [list(r) for r in self.initial.rotation],
@@ -142,8 +160,36 @@ def _gains(data: Mapping[str, Any]) -> Gains:
         raise ConfigError(f"config key observer.gains: {err}") from err
 
 
+def _bias(data: Mapping[str, Any]) -> BiasSettings:
+    names = ("k_tilt", "k_yaw", "k_map", "k_accel", "gyro_max", "accel_max")
+    _check_keys("observer.bias", data, set(names))
+    values = {
+        n: _number(f"observer.bias.{n}", data.get(n, getattr(DEFAULT_BIAS, n))) for n in names
+    }
+    for n, value in values.items():
+        if value < 0.0:
+            raise ConfigError(f"config key observer.bias.{n} must be >= 0, got {value}")
+    return BiasSettings(**values)
+
+
+def _gate(data: Mapping[str, Any]) -> GateSettings:
+    _check_keys("observer.gate", data, {"factor", "min_distance", "reinit_after"})
+    factor = _number("observer.gate.factor", data.get("factor", DEFAULT_GATE.factor))
+    dist = _number(
+        "observer.gate.min_distance", data.get("min_distance", DEFAULT_GATE.min_distance)
+    )
+    again = data.get("reinit_after", DEFAULT_GATE.reinit_after)
+    if isinstance(again, bool) or not isinstance(again, int) or again < 1:
+        raise ConfigError(
+            f"config key observer.gate.reinit_after must be an integer >= 1, got {again!r}"
+        )
+    if factor < 0.0 or dist < 0.0:
+        raise ConfigError("config keys observer.gate.factor and min_distance must be >= 0")
+    return GateSettings(factor, dist, again)
+
+
 def _observer(data: Mapping[str, Any]) -> ObserverSettings:
-    allowed = {"gains", "gravity", "form", "landmark_init", "max_correction_dt"}
+    allowed = {"gains", "gravity", "form", "landmark_init", "max_correction_dt", "bias", "gate"}
     _check_keys("observer", data, allowed)
     gains = _gains(_mapping("observer.gains", data.get("gains", {})))
     gravity = ROS_GRAVITY
@@ -166,7 +212,11 @@ def _observer(data: Mapping[str, Any]) -> ObserverSettings:
     max_dt = _number("observer.max_correction_dt", data.get("max_correction_dt", 0.1))
     if max_dt <= 0.0:
         raise ConfigError(f"config key observer.max_correction_dt must be > 0, got {max_dt}")
-    return ObserverSettings(gains, gravity, form, init, max_dt)
+    # ``bias: false`` / ``gate: false`` switch an extension off whatever the defaults are
+    raw_bias, raw_gate = data.get("bias", {}), data.get("gate", {})
+    bias = BiasSettings() if raw_bias is False else _bias(_mapping("observer.bias", raw_bias))
+    gate = GateSettings() if raw_gate is False else _gate(_mapping("observer.gate", raw_gate))
+    return ObserverSettings(gains, gravity, form, init, max_dt, bias, gate)
 
 
 def _rotation(data: Any) -> Array:

@@ -21,7 +21,7 @@ when visibility changes. Landmarks not in a frame get only the rigid rotation.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,7 +31,9 @@ from .errors import ObserverError
 from .gains import Gains, Gravity
 
 __all__ = [
+    "BiasSettings",
     "Correction",
+    "GateSettings",
     "LandmarkInit",
     "ObserverForm",
     "ObserverSettings",
@@ -62,6 +64,41 @@ class LandmarkInit(enum.Enum):
 
 
 @dataclass(frozen=True)
+class BiasSettings:
+    """IMU bias estimation (``docs/observer.md``, section 5); all zero: the paper.
+
+    ``k_tilt`` [1/s] integrates the paper's own attitude correction (in the body frame)
+    into the gyro bias, ``k_yaw`` [1/s] the map misalignment about gravity, ``k_accel``
+    [1/s^2] the mean innovation into the accelerometer bias. The estimates are clamped
+    to ``gyro_max`` [rad/s] and ``accel_max`` [m/s^2] (anti-windup).
+    """
+
+    k_tilt: float = 0.0
+    k_yaw: float = 0.0
+    k_map: float = 0.0
+    k_accel: float = 0.0
+    gyro_max: float = 0.2
+    accel_max: float = 0.5
+
+    @property
+    def enabled(self) -> bool:
+        return self.k_tilt > 0.0 or self.k_yaw > 0.0 or self.k_map > 0.0 or self.k_accel > 0.0
+
+
+@dataclass(frozen=True)
+class GateSettings:
+    """Innovation gating: reject ``|r_i| > max(min_distance, factor * median |r|)``.
+
+    A landmark rejected ``reinit_after`` frames in a row is re-initialised from its
+    measurement (it moved, or its id was reused). ``factor = 0`` disables gating.
+    """
+
+    factor: float = 0.0
+    min_distance: float = 0.5  # [m]
+    reinit_after: int = 3
+
+
+@dataclass(frozen=True)
 class ObserverSettings:
     """Everything the observer equations need besides the state."""
 
@@ -70,6 +107,8 @@ class ObserverSettings:
     form: ObserverForm = ObserverForm.NORMALISED
     landmark_init: LandmarkInit = LandmarkInit.MEASUREMENT
     max_correction_dt: float = 0.1  # [s] cap on h after a gap without frames
+    bias: BiasSettings = BiasSettings()
+    gate: GateSettings = GateSettings()
 
 
 @dataclass(frozen=True)
@@ -86,6 +125,9 @@ class ObserverState:
     x: Array
     ids: IdArray
     p: Array
+    b_g: Array = field(default_factory=lambda: np.zeros(3))  # gyro bias [rad/s]
+    b_a: Array = field(default_factory=lambda: np.zeros(3))  # accelerometer bias [m/s^2]
+    rejected: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def landmark_index(self) -> dict[int, int]:
         """Map from landmark id to its row in ``p``."""
@@ -102,6 +144,7 @@ class Correction:
     omega_delta: Array  # Omega_Delta of eq. (18)
     h: float  # [s] the duration the correction was applied for
     new_ids: IdArray  # landmarks initialised by this frame
+    rejected_ids: IdArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 def initial_state(
@@ -128,24 +171,23 @@ def propagate(
 
     ``R+ = R exp(Omega h)``, ``v+ = v + R Gamma1 a h + g h``,
     ``x+ = x + v h + R Gamma2 a h^2 + g h^2 / 2``: exact for a constant body-frame input.
+    The input is the IMU sample less the estimated biases (zero in the paper's mode).
     """
     if stamp_ns < state.stamp_ns:
         raise ObserverError(f"cannot propagate backwards from {state.stamp_ns} ns to {stamp_ns} ns")
     h = (stamp_ns - state.stamp_ns) * 1e-9
     if h == 0.0:
         return state
-    phi = gyro * h
+    omega = gyro - state.b_g
+    a = accel - state.b_a
+    phi = omega * h
     g = gravity.vector
-    return ObserverState(
+    return replace(
+        state,
         stamp_ns=stamp_ns,
         R=state.R @ so3.exp(phi),
-        v=state.v + (state.R @ (so3.gamma1(phi) @ accel)) * h + g * h,
-        x=state.x
-        + state.v * h
-        + (state.R @ (so3.gamma2(phi) @ accel)) * (h * h)
-        + g * (0.5 * h * h),
-        ids=state.ids,
-        p=state.p,
+        v=state.v + (state.R @ (so3.gamma1(phi) @ a)) * h + g * h,
+        x=state.x + state.v * h + (state.R @ (so3.gamma2(phi) @ a)) * (h * h) + g * (0.5 * h * h),
     )
 
 
@@ -181,15 +223,65 @@ def _add_landmarks(
         new_p = state.x + positions[fresh] @ state.R.T
     else:
         new_p = np.zeros((len(fresh), 3))
-    grown = ObserverState(
-        stamp_ns=state.stamp_ns,
-        R=state.R,
-        v=state.v,
-        x=state.x,
+    grown = replace(
+        state,
         ids=np.concatenate([state.ids, new_ids]),
         p=np.concatenate([state.p, new_p]),
+        rejected=np.concatenate([_rejected(state), np.zeros(len(fresh), dtype=np.int64)]),
     )
     return grown, new_ids
+
+
+def _rejected(state: ObserverState) -> NDArray[np.int64]:
+    if len(state.rejected) == len(state.ids):
+        return state.rejected
+    return np.zeros(len(state.ids), dtype=np.int64)
+
+
+def _gate(
+    state: ObserverState, rows: NDArray[np.intp], r: Array, positions: Array, gate: GateSettings
+) -> tuple[NDArray[np.bool_], ObserverState]:
+    """Which innovations to use; re-initialise landmarks rejected too often in a row."""
+    counts = _rejected(state).copy()
+    if gate.factor <= 0.0 or len(r) == 0:
+        counts[rows] = 0
+        return np.ones(len(r), dtype=np.bool_), replace(state, rejected=counts)
+    norms = np.linalg.norm(r, axis=1)
+    limit = max(gate.min_distance, gate.factor * float(np.median(norms)))
+    keep = norms <= limit
+    counts[rows[keep]] = 0
+    counts[rows[~keep]] += 1
+    again = rows[~keep][counts[rows[~keep]] >= gate.reinit_after]
+    if len(again) == 0:
+        return keep, replace(state, rejected=counts)
+    p = state.p.copy()
+    where = {int(row): j for j, row in enumerate(rows)}
+    for row in again:
+        p[row] = state.x + state.R @ positions[where[int(row)]]
+        counts[row] = 0
+    return keep, replace(state, p=p, rejected=counts)
+
+
+def _misalignment(y: Array, y_hat: Array) -> Array:
+    """Rotation ``eps`` (body frame) that best aligns measured to predicted landmarks.
+
+    With centred vectors, ``sigma = sum y_i x y^_i = -M eps`` to first order, where ``M``
+    is the inertia of the measured points (regularised); needs two or more landmarks.
+    """
+    if len(y) < 2:
+        return np.zeros(3)
+    yc = y - y.mean(axis=0)
+    yhc = y_hat - y_hat.mean(axis=0)
+    sigma = np.cross(yc, yhc).sum(axis=0)
+    M = float(np.sum(yc * yc)) * np.eye(3) - yc.T @ yc
+    reg = 1e-3 * float(np.trace(M)) + 1e-9
+    eps: Array = -np.linalg.solve(M + reg * np.eye(3), sigma)
+    return eps
+
+
+def _clamp(v: Array, limit: float) -> Array:
+    n = float(np.linalg.norm(v))
+    return v * (limit / n) if n > limit else v
 
 
 def correct(
@@ -203,21 +295,30 @@ def correct(
 
     Implements ``X^ <- Z exp(h Delta) Z^-1 X^`` with ``Delta`` of eq. (18):
     ``Omega_Delta = k_R d x sum_i r_i``, ``W_Delta = (r_1 .. r_m) K`` (columns
-    ``-k_v sum r``, ``-k_x sum r``, ``k_p r_i``), ``r_i = R^ (y_i - y^_i)``.
+    ``-k_v sum r``, ``-k_x sum r``, ``k_p r_i``), ``r_i = R^ (y_i - y^_i)``; then the
+    bias estimates and gating of ``docs/observer.md`` when enabled in ``settings``.
     """
-    m = len(ids)
-    if m == 0 or h <= 0.0:
-        state, new_ids = _add_landmarks(state, ids, positions, settings.landmark_init)
-        empty = np.zeros((0, 3))
-        return state, Correction(state.stamp_ns, ids, empty, np.zeros(3), 0.0, new_ids)
-    if len(np.unique(ids)) != m:
+    m_all = len(ids)
+    if m_all and len(np.unique(ids)) != m_all:
         raise ObserverError("duplicate landmark ids in one frame")
     state, new_ids = _add_landmarks(state, ids, positions, settings.landmark_init)
+    none = np.zeros(0, dtype=np.int64)
+    if m_all == 0 or h <= 0.0:
+        empty = np.zeros((0, 3))
+        return state, Correction(state.stamp_ns, ids, empty, np.zeros(3), 0.0, new_ids, none)
     index = state.landmark_index()
-    rows = np.fromiter((index[int(i)] for i in ids), dtype=np.intp, count=m)
+    rows = np.fromiter((index[int(i)] for i in ids), dtype=np.intp, count=m_all)
 
     # r_i = R^ y_i - (p^_i - x^) = R^ (y_i - y^_i)
-    r = positions @ state.R.T - (state.p[rows] - state.x)
+    r_all = positions @ state.R.T - (state.p[rows] - state.x)
+    keep, state = _gate(state, rows, r_all, positions, settings.gate)
+    rejected_ids = ids[~keep]
+    rows, r, y = rows[keep], r_all[keep], positions[keep]
+    m = len(rows)
+    if m == 0:
+        return state, Correction(
+            state.stamp_ns, ids, r_all, np.zeros(3), 0.0, new_ids, rejected_ids
+        )
     gains = effective_gains(settings, m)
     s = r.sum(axis=0)
     d = settings.gravity.d
@@ -229,12 +330,29 @@ def correct(
     J = so3.gamma1(phi) * h
     w_p = np.zeros_like(state.p)
     w_p[rows] = gains.k_p * r
-    new = ObserverState(
-        stamp_ns=state.stamp_ns,
-        R=Q @ state.R,
+    R_new = Q @ state.R
+    b_g, b_a = state.b_g, state.b_a
+    bias = settings.bias
+    if bias.enabled:
+        d_body = R_new.T @ d
+        eps = np.zeros(3)
+        if bias.k_yaw > 0.0 or bias.k_map > 0.0:
+            eps = _misalignment(y, (state.p[rows] - state.x) @ state.R)
+        b_g = (
+            b_g
+            - h * bias.k_tilt * (R_new.T @ omega)
+            + h * bias.k_yaw * float(eps @ d_body) * d_body
+            + h * bias.k_map * eps
+        )
+        b_a = b_a + h * bias.k_accel * (R_new.T @ (s / m))
+        b_g, b_a = _clamp(b_g, bias.gyro_max), _clamp(b_a, bias.accel_max)
+    new = replace(
+        state,
+        R=R_new,
         v=v_z + Q @ (state.v - v_z) - J @ (gains.k_v * s),
         x=x_z + Q @ (state.x - x_z) - J @ (gains.k_x * s),
-        ids=state.ids,
         p=state.p @ Q.T + w_p @ J.T,
+        b_g=b_g,
+        b_a=b_a,
     )
-    return new, Correction(state.stamp_ns, ids, r, omega, h, new_ids)
+    return new, Correction(state.stamp_ns, ids, r_all, omega, h, new_ids, rejected_ids)

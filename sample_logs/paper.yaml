@@ -5,6 +5,8 @@ observer:
   landmark_init: zero       # the paper starts every landmark estimate at 0
   gravity: [0.0, 0.0, 9.81] # the paper's convention: g e3, z down
   gains: {k_R: 2.0, k_v: 2.0, k_x: 1.0, k_p: 4.0}
+  bias: false               # the paper estimates no IMU bias (docs/observer.md, section 5)
+  gate: false               # ... and gates no innovation
 initial:
   # R^(0) = exp(0.25 pi a^x), a = (1, 1, 1) (not normalised, as written in Section 5)
   attitude: {rotation_vector: [0.7853981633974483, 0.7853981633974483, 0.7853981633974483]}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,8 @@ from lislam_cli.config import InitialEstimate, RunConfig
 from lislam_cli.estimator import Estimator
 from lislam_cli.evaluation import TruthState, instant_errors
 from lislam_cli.events import GroundTruthPose, GroundTruthVelocity, ImuSample, LandmarkFrame
+from lislam_cli.gains import Gains
+from lislam_cli.observer import BiasSettings, GateSettings, ObserverSettings
 from lislam_cli.simulate import Figure8Scenario, simulate
 
 CLEAN = {
@@ -21,9 +25,20 @@ CLEAN = {
 }
 
 
-def _errors(sc: Figure8Scenario, initial: InitialEstimate) -> np.ndarray:
-    """(t, reduced attitude, body velocity, max landmark, Lyapunov) at every truth stamp."""
-    cfg = RunConfig(initial=initial)
+PLAIN = replace(
+    RunConfig().observer, gains=Gains(0.5, 2.0, 2.0, 2.0), bias=BiasSettings(), gate=GateSettings()
+)
+
+
+def _errors(
+    sc: Figure8Scenario, initial: InitialEstimate, observer: ObserverSettings = PLAIN
+) -> np.ndarray:
+    """(t, reduced attitude, body velocity, max landmark, Lyapunov) at every truth stamp.
+
+    By default the observer of Theorem 1 (normalised form) without the bias and gating
+    extensions; pass ``RunConfig().observer`` for lislam's defaults.
+    """
+    cfg = RunConfig(observer=observer, initial=initial)
     sim = simulate(sc)
     est = Estimator(cfg.observer, cfg.initial)
     pose: GroundTruthPose | None = None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -11,10 +13,13 @@ from lislam_cli import so3, theory
 from lislam_cli.errors import ObserverError
 from lislam_cli.gains import PAPER_GRAVITY, ROS_GRAVITY, Gains, Gravity
 from lislam_cli.observer import (
+    BiasSettings,
+    GateSettings,
     LandmarkInit,
     ObserverForm,
     ObserverSettings,
     ObserverState,
+    _misalignment,
     correct,
     initial_state,
     propagate,
@@ -261,3 +266,82 @@ def test_discrete_lyapunov_decreases_at_equal_rates(seed: int, n: int, gravity: 
     steps = np.diff(values)
     assert np.all(steps <= 1e-12 * values[0]), steps.max()
     assert values[-1] < values[0]
+
+
+def _frame_state(n: int = 6) -> tuple[ObserverState, np.ndarray]:
+    """An estimate equal to a truth with ``n`` landmarks, and their exact measurements."""
+    rng = np.random.default_rng(5)
+    state = _state(rng, n)
+    return state, (state.p - state.x) @ state.R
+
+
+def test_gate_rejects_an_outlier_and_keeps_the_rest() -> None:
+    state, y = _frame_state()
+    y_bad = y.copy()
+    y_bad[2] += np.array([100.0, 0.0, 0.0])
+    settings_ = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, gate=GateSettings(5.0, 0.5, 3))
+    new, corr = correct(state, state.ids, y_bad, 0.05, settings_)
+    assert list(corr.rejected_ids) == [int(state.ids[2])]
+    # the other innovations are zero: the estimate does not move
+    assert np.allclose(new.x, state.x)
+    assert np.allclose(new.p, state.p)
+    plain = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY)
+    dragged, _ = correct(state, state.ids, y_bad, 0.05, plain)
+    assert np.linalg.norm(dragged.x - state.x) > 1.0
+
+
+def test_gate_reinitialises_a_landmark_that_moved() -> None:
+    state, y = _frame_state()
+    moved = y.copy()
+    moved[1] += np.array([0.0, 50.0, 0.0])
+    settings_ = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, gate=GateSettings(5.0, 0.5, 3))
+    for _k in range(3):
+        state, corr = correct(state, state.ids, moved, 0.05, settings_)
+        assert list(corr.rejected_ids) == [int(state.ids[1])]
+    # re-initialised from its measurement after the third rejection
+    assert np.allclose(state.p[1], state.x + state.R @ moved[1])
+    state, corr = correct(state, state.ids, moved, 0.05, settings_)
+    assert len(corr.rejected_ids) == 0
+
+
+def test_bias_estimates_are_clamped_and_enter_propagation() -> None:
+    state, y = _frame_state()
+    bias = BiasSettings(
+        k_tilt=1.0, k_yaw=1.0, k_map=1.0, k_accel=100.0, gyro_max=0.01, accel_max=0.02
+    )
+    settings_ = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=bias)
+    shifted = y + np.array([0.5, -0.3, 0.2])
+    new, _ = correct(state, state.ids, shifted, 0.1, settings_)
+    assert 0.0 < np.linalg.norm(new.b_a) <= 0.02 + 1e-15
+    assert np.linalg.norm(new.b_g) <= 0.01 + 1e-15
+    gyro, accel = np.array([0.1, 0.2, 0.3]), np.array([0.0, 0.0, 9.81])
+    a = propagate(new, gyro, accel, 10**8, ROS_GRAVITY)
+    b = propagate(
+        replace(new, b_g=np.zeros(3), b_a=np.zeros(3)),
+        gyro - new.b_g,
+        accel - new.b_a,
+        10**8,
+        ROS_GRAVITY,
+    )
+    assert np.allclose(a.R, b.R)
+    assert np.allclose(a.v, b.v)
+    assert np.allclose(a.x, b.x)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 8))
+def test_misalignment_recovers_a_small_rotation(seed: int, n: int) -> None:
+    """eps of the centred landmark vectors is the body rotation between them (1st order)."""
+    rng = np.random.default_rng(seed)
+    y = rng.normal(size=(n, 3)) * 3
+    if np.linalg.matrix_rank(y - y.mean(axis=0)) < 2:
+        return
+    eps = rng.normal(size=3) * 1e-4
+    y_hat = y @ so3.exp(eps)  # y^ = exp(-eps) y: the estimate is rotated by eps
+    est = _misalignment(y, y_hat)
+    if np.linalg.matrix_rank(y - y.mean(axis=0)) == 3:
+        # the regularisation (1e-3 trace M) biases it by at most reg / lambda_min(M)
+        yc = y - y.mean(axis=0)
+        M = np.sum(yc * yc) * np.eye(3) - yc.T @ yc
+        bias = 1e-3 * np.trace(M) / np.linalg.eigvalsh(M)[0]
+        assert np.linalg.norm(est - eps) < (bias + 1e-3) * np.linalg.norm(eps)
