@@ -24,11 +24,17 @@ from rich.progress import (
 )
 
 from . import __version__
+from .alignment import AlignmentMethod
+from .batch import run_batch
 from .config import load_config
 from .errors import ConfigError, LislamError, LogError, ObserverError, OutputError
+from .export import export_tum
+from .metrics import EvaluationSettings
 from .pipeline import RunResult, run_log
+from .report import make_report
 from .simlog import write_simulation
 from .simulate import Figure8Scenario, PaperScenario, simulate
+from .trajectory import read_run
 
 __all__ = ["EXIT_CODES", "app", "main"]
 
@@ -37,6 +43,7 @@ EXIT_USAGE = 2
 EXIT_LOG = 3
 EXIT_OUTPUT = 4
 EXIT_PARTIAL = 5
+EXIT_SOME_FAILED = 6
 EXIT_INTERNAL = 70
 
 EXIT_CODES = {
@@ -45,6 +52,7 @@ EXIT_CODES = {
     EXIT_LOG: "unreadable or unsuitable log",
     EXIT_OUTPUT: "output cannot be written",
     EXIT_PARTIAL: "partial result (damaged input processed up to the damage)",
+    EXIT_SOME_FAILED: "lislam batch: some logs failed (see the summary)",
     EXIT_INTERNAL: "internal error (a bug)",
 }
 
@@ -111,7 +119,7 @@ def _maybe_raise() -> None:
 
 
 @contextmanager
-def _progress(label: str) -> Iterator[Callable[[int, int], None] | None]:
+def _progress(label: str, unit: str = "messages") -> Iterator[Callable[[int, int], None] | None]:
     """A progress bar on stderr when it is a terminal (none in pipes and tests)."""
     if not sys.stderr.isatty():
         yield None
@@ -120,7 +128,7 @@ def _progress(label: str) -> Iterator[Callable[[int, int], None] | None]:
         TextColumn(label),
         BarColumn(),
         MofNCompleteColumn(),
-        TextColumn("messages"),
+        TextColumn(unit),
         TimeRemainingColumn(),
         transient=True,
     ) as bar:
@@ -232,6 +240,113 @@ def simulate_figure8(
         )
         n = write_simulation(simulate(scenario), output, force=force)
     typer.echo(f"wrote {output} ({n} messages)")
+
+
+_ALIGN_HELP = "Alignment of the estimate for the aligned errors and figures."
+_ALIGN_FROM_HELP = (
+    "Fit the least-squares alignments on pose pairs from this time [s] on, or 'converged' "
+    "(from when the base-space errors have converged)."
+)
+
+
+def _settings(align: AlignmentMethod, align_from: str) -> EvaluationSettings:
+    if align_from == "converged":
+        return EvaluationSettings(alignment=align, align_from="converged")
+    try:
+        start = float(align_from)
+    except ValueError:
+        raise ConfigError(
+            f"--align-from must be a time in seconds or 'converged', got {align_from!r}"
+        ) from None
+    return EvaluationSettings(alignment=align, align_from=start)
+
+
+@app.command()
+def export(
+    output: Annotated[Path, typer.Argument(help="Output of lislam run (.mcap).")],
+    directory: Annotated[
+        Path | None,
+        typer.Option("-o", "--output-dir", help="Directory [default: beside the output]."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing files.")] = False,
+) -> None:
+    """Write the estimate and the truth as TUM trajectory files (for evo)."""
+    with _errors():
+        result = export_tum(read_run(output), directory, force=force)
+    typer.echo(f"wrote {result.estimate} ({result.poses} poses)")
+    if result.truth is not None:
+        typer.echo(f"wrote {result.truth} ({result.poses} poses, same stamps)")
+
+
+@app.command()
+def report(
+    output: Annotated[Path, typer.Argument(help="Output of lislam run (.mcap).")],
+    directory: Annotated[
+        Path | None,
+        typer.Option("-o", "--output-dir", help="Report directory [default: <stem>.report]."),
+    ] = None,
+    align: Annotated[
+        AlignmentMethod, typer.Option("--align", help=_ALIGN_HELP)
+    ] = AlignmentMethod.FOUR_DOF,
+    align_from: Annotated[str, typer.Option("--align-from", help=_ALIGN_FROM_HELP)] = "0",
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing report.")] = False,
+) -> None:
+    """Write an HTML report, its figures and metrics.json for an output."""
+    with _errors():
+        result, evaluation = make_report(
+            output, directory, _settings(align, align_from), force=force
+        )
+    typer.echo(f"wrote {result.directory}/index.html ({len(result.files)} files)")
+    chosen = evaluation.ate.get(align)
+    if chosen is not None:
+        typer.echo(f"ATE ({align.value} alignment): RMSE {chosen.rmse:.4g} m over {chosen.count}")
+
+
+@app.command()
+def batch(
+    source: Annotated[str, typer.Argument(help="Directory of logs, or a glob pattern.")],
+    results: Annotated[Path, typer.Option("-o", "--output", help="Results directory.")],
+    jobs: Annotated[
+        int | None, typer.Option("-j", "--jobs", min=1, help="Parallel jobs [default: CPUs].")
+    ] = None,
+    config: Annotated[
+        Path | None, typer.Option("-c", "--config", help="YAML configuration for every run.")
+    ] = None,
+    executor: Annotated[
+        str, typer.Option("--executor", help="process (local workers) or dask.")
+    ] = "process",
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="Dask scheduler address (tcp://host:port).")
+    ] = None,
+    align: Annotated[
+        AlignmentMethod, typer.Option("--align", help=_ALIGN_HELP)
+    ] = AlignmentMethod.FOUR_DOF,
+    align_from: Annotated[str, typer.Option("--align-from", help=_ALIGN_FROM_HELP)] = "0",
+    force: Annotated[bool, typer.Option("--force", help="Overwrite earlier results.")] = False,
+) -> None:
+    """Run and report many logs in parallel; summarise them."""
+    with _errors():
+        cfg = load_config(config)
+        settings = _settings(align, align_from)
+        with _progress("lislam batch", unit="logs") as progress:
+            result = run_batch(
+                source,
+                results,
+                cfg,
+                settings,
+                jobs=jobs,
+                executor=executor,
+                scheduler=scheduler,
+                force=force,
+                progress=progress,
+            )
+    for o in result.outcomes:
+        if not o.ok:
+            typer.echo(f"lislam: failed: {o.error}", err=True)
+    total = len(result.outcomes)
+    typer.echo(f"{total - result.failed} of {total} logs succeeded; see {result.index_html}")
+    if result.failed:
+        raise typer.Exit(EXIT_SOME_FAILED)
 
 
 def main() -> None:

@@ -39,6 +39,7 @@ class FrameInnovation:
     ids: IdArray
     innovations: Array  # (m, 3) [m], world frame
     new_ids: IdArray
+    rejected_ids: IdArray  # gated out, not used in the correction
     omega_delta: Array  # (3,) [rad/s]
     correction_duration: float  # [s]
 
@@ -58,11 +59,14 @@ def innovation_msg(correction: Correction, frame_id: str) -> Any:
     ids = np.asarray(correction.ids, dtype=np.int64).reshape(-1)
     if len(r) != len(ids):  # a frame applied for h = 0 (the first) computed no innovation
         ids = np.zeros(0, dtype=np.int64)
+    # observers without innovation gating have no rejected_ids
+    rejected = np.asarray(getattr(correction, "rejected_ids", ()), dtype=np.int64).reshape(-1)
     return store.types[schemas.INNOVATION](
         header=header,
         landmark_ids=ids.copy(),
         innovations=[_vector3(row) for row in r],
         new_landmark_ids=np.asarray(correction.new_ids, dtype=np.int64).reshape(-1).copy(),
+        rejected_landmark_ids=rejected.copy(),
         omega_delta=_vector3(np.asarray(correction.omega_delta, dtype=np.float64)),
         correction_duration=float(correction.h),
     )
@@ -88,6 +92,7 @@ def innovation_from_msg(msg: Any) -> FrameInnovation:
         ids=ids,
         innovations=r,
         new_ids=np.asarray(msg.new_landmark_ids, dtype=np.int64).reshape(-1),
+        rejected_ids=np.asarray(msg.rejected_landmark_ids, dtype=np.int64).reshape(-1),
         omega_delta=omega,
         correction_duration=h,
     )

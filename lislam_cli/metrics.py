@@ -3,7 +3,9 @@
 * Pairs: the truth at the estimate's stamps (exact where the stamps coincide, else
   interpolated between truth samples at most ``max_gap`` apart).
 * ATE: ``|x_k - S(x^_k)|`` after an alignment ``S`` (``alignment.py``), fitted on the
-  pairs from ``align_from`` seconds on; RMSE, mean, median, std, min, max. With ``se3``
+  pairs from ``align_from`` seconds on (default all; ``"converged"``: from when the
+  base-space errors stay below their thresholds, since before that no transform
+  explains the estimate); RMSE, mean, median, std, min, max. With ``se3``
   and ``sim3`` over all pairs it is what ``evo_ape -a`` / ``-as`` report (translation part).
 * RPE over distance and over time deltas, all pairs (as ``evo_rpe --all_pairs``): for
   each ``i``, ``j`` is the first pair at least ``delta`` metres of true path (or seconds)
@@ -23,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,7 +102,9 @@ class EvaluationSettings:
     """How a run is evaluated."""
 
     alignment: AlignmentMethod = AlignmentMethod.FOUR_DOF  # for aligned errors and figures
-    align_from: float = 0.0  # [s] fit the least-squares alignments on pairs from here on
+    # [s] fit the least-squares alignments on the pairs from this time on; "converged":
+    # from when the base-space errors have converged (all pairs if they have not)
+    align_from: float | Literal["converged"] = 0.0
     rpe_distances: tuple[float, ...] = (1.0,)  # [m]
     rpe_times: tuple[float, ...] = (1.0,)  # [s]
     max_gap: float = 0.1  # [s] largest truth gap interpolated over
@@ -159,6 +163,7 @@ class Evaluation:
     convergence: dict[str, float | None]
     final: dict[str, float]
     innovation: Stats | None
+    align_start: float | None = None  # [s] the least-squares alignments use pairs from here
     notes: tuple[str, ...] = ()
 
     @property
@@ -171,6 +176,7 @@ class Evaluation:
         return {
             "settings": self.settings.as_dict(),
             "pairs": 0 if self.pairs is None else len(self.pairs),
+            "align_start": self.align_start,
             "alignment": {m.value: s.as_dict() for m, s in self.alignments.items()},
             "ate": {m.value: s.as_dict() for m, s in self.ate.items()},
             "rpe": [r.as_dict() for r in self.rpe],
@@ -281,13 +287,37 @@ def innovation_norms_per_frame(series: InnovationSeries) -> Array:
 # -- the whole evaluation -------------------------------------------------------------------
 
 
+def _base_convergence(run: RunData, th: Thresholds) -> float | None:
+    """When all base-space errors have converged (``None``: not, or no errors topic)."""
+    e = run.errors
+    if e is None or len(e.stamps_ns) == 0:
+        return None
+    t = (e.stamps_ns - run.start_ns).astype(np.float64) * 1e-9
+    times = [
+        convergence_time(t, e.reduced_attitude, th.reduced_attitude),
+        convergence_time(t, e.body_velocity, th.body_velocity),
+    ]
+    if len(e.landmark_ids):
+        times.append(convergence_time(t, e.max_landmark, th.landmark))
+    return None if None in times else max(v for v in times if v is not None)
+
+
 def _alignments(
     run: RunData, pairs: PosePairs, settings: EvaluationSettings, notes: list[str]
-) -> dict[AlignmentMethod, Similarity]:
+) -> tuple[dict[AlignmentMethod, Similarity], float]:
     t = (pairs.estimate.stamps_ns - run.start_ns).astype(np.float64) * 1e-9
-    fit = t >= settings.align_from
+    start: float | None
+    if settings.align_from == "converged":
+        start = _base_convergence(run, settings.thresholds)
+        if start is None:
+            notes.append("align_from converged: the errors have not converged; fitted on all")
+            start = 0.0
+    else:
+        start = float(settings.align_from)
+    fit = t >= start
     if not fit.any():
-        notes.append(f"no pose pair after align_from = {settings.align_from} s: fitted on all")
+        notes.append(f"no pose pair after t = {start:g} s: alignment fitted on all pairs")
+        start = 0.0
         fit[:] = True
     est, ref = pairs.estimate.take(fit), pairs.truth.take(fit)
     out: dict[AlignmentMethod, Similarity] = {}
@@ -296,7 +326,7 @@ def _alignments(
             out[method] = align(method, est.R, est.x, ref.R, ref.x, run.info.gravity)
         except LogError as err:
             notes.append(f"{method.value} alignment: {err}")
-    return out
+    return out, start
 
 
 def _final(run: RunData) -> dict[str, float]:
@@ -353,8 +383,9 @@ def evaluate(run: RunData, settings: EvaluationSettings | None = None) -> Evalua
         if len(pairs) == 0:
             notes.append("no estimate within the ground truth's time span: no ATE")
             pairs = None
+    align_start: float | None = None
     if pairs is not None:
-        alignments = _alignments(run, pairs, settings, notes)
+        alignments, align_start = _alignments(run, pairs, settings, notes)
         final_map = run.estimated_map.final() if run.estimated_map is not None else None
         for method, s in alignments.items():
             stats = Stats.of(ate_errors(pairs.estimate.x, pairs.truth.x, s))
@@ -383,5 +414,6 @@ def evaluate(run: RunData, settings: EvaluationSettings | None = None) -> Evalua
         convergence=_convergence(run, pairs, chosen, settings.thresholds),
         final=_final(run),
         innovation=innovation,
+        align_start=align_start,
         notes=tuple(notes),
     )

@@ -15,6 +15,9 @@ geometry_msgs/Vector3[] innovations
 # Landmarks initialised by this frame.
 int64[] new_landmark_ids
 
+# Landmarks whose innovation was rejected (gated out) and not used in the correction.
+int64[] rejected_landmark_ids
+
 # Omega_Delta of eq. (18), the attitude correction rate [rad/s].
 geometry_msgs/Vector3 omega_delta
 
