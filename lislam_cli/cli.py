@@ -12,7 +12,7 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, NoReturn
+from typing import Annotated, Any, NoReturn
 
 import typer
 from rich.progress import (
@@ -27,12 +27,15 @@ from . import __version__
 from .alignment import AlignmentMethod
 from .batch import run_batch
 from .config import load_config
+from .detections import DETECTION_KINDS
 from .errors import ConfigError, LislamError, LogError, ObserverError, OutputError
+from .euroc import EurocScenario, load_euroc
 from .export import export_tum
+from .formats import FORMATS
 from .metrics import EvaluationSettings
 from .pipeline import RunResult, run_log
 from .report import make_report
-from .simlog import write_simulation
+from .simlog import default_log_name, write_simulation
 from .simulate import Figure8Scenario, PaperScenario, simulate
 from .trajectory import read_run
 
@@ -63,7 +66,9 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-simulate_app = typer.Typer(help="Write a simulated log (MCAP) of a scenario.", no_args_is_help=True)
+simulate_app = typer.Typer(
+    help="Write a simulated log of a scenario (MCAP, ROS 1 bag or ROS 2 bag).", no_args_is_help=True
+)
 app.add_typer(simulate_app, name="simulate")
 
 _state = {"debug": False}
@@ -186,24 +191,42 @@ def run(
     _summary(result)
 
 
+_OUTPUT_HELP = "Output log [default: <scenario>.mcap, .bag, or a bag directory]."
+_FORMAT_HELP = f"Log format: {', '.join(FORMATS)}."
+_DETECTIONS_HELP = (
+    f"Detection message type: {', '.join(DETECTION_KINDS)} (apriltag: apriltag_ros in ROS 1 "
+    "bags, isaac_ros_apriltag_interfaces in ROS 2 logs)."
+)
+_OutputOption = Annotated[Path | None, typer.Option("-o", "--output", help=_OUTPUT_HELP)]
+_FormatOption = Annotated[str, typer.Option("--format", help=_FORMAT_HELP)]
+_DetectionsOption = Annotated[str, typer.Option("--detections", help=_DETECTIONS_HELP)]
+
+
+def _write_sim(
+    sim: Any, stem: str, output: Path | None, fmt: str, detections: str, force: bool
+) -> None:
+    with _errors():
+        path = output if output is not None else default_log_name(stem, fmt)
+        n = write_simulation(sim, path, force=force, fmt=fmt, detections=detections)
+    typer.echo(f"wrote {path} ({n} messages)")
+
+
 @simulate_app.command("paper")
 def simulate_paper(
-    output: Annotated[Path, typer.Option("-o", "--output", help="Output MCAP.")] = Path(
-        "paper.mcap"
-    ),
+    output: _OutputOption = None,
+    fmt: _FormatOption = "mcap",
+    detections: _DetectionsOption = "lislam",
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
 ) -> None:
     """The paper's Section 5 scenario (five landmarks, circle, 500 Hz, 10 s)."""
-    with _errors():
-        n = write_simulation(simulate(PaperScenario()), output, force=force)
-    typer.echo(f"wrote {output} ({n} messages)")
+    _write_sim(simulate(PaperScenario()), "paper", output, fmt, detections, force)
 
 
 @simulate_app.command("figure8")
 def simulate_figure8(
-    output: Annotated[Path, typer.Option("-o", "--output", help="Output MCAP.")] = Path(
-        "figure8.mcap"
-    ),
+    output: _OutputOption = None,
+    fmt: _FormatOption = "mcap",
+    detections: _DetectionsOption = "lislam",
     duration: Annotated[float, typer.Option(help="Duration [s].")] = 30.0,
     seed: Annotated[int, typer.Option(help="Random seed (noise and landmark layout).")] = 0,
     landmarks: Annotated[int, typer.Option(help="Number of landmarks in the room.")] = 30,
@@ -238,8 +261,48 @@ def simulate_figure8(
             fov=fov,
             max_range=max_range,
         )
-        n = write_simulation(simulate(scenario), output, force=force)
-    typer.echo(f"wrote {output} ({n} messages)")
+    _write_sim(simulate(scenario), "figure8", output, fmt, detections, force)
+
+
+@simulate_app.command("euroc")
+def simulate_euroc(
+    imu: Annotated[Path, typer.Option("--imu", help="EuRoC imu0.csv (real IMU samples).")],
+    groundtruth: Annotated[
+        Path, typer.Option("--groundtruth", help="EuRoC groundtruth.csv (pose, velocity).")
+    ],
+    camera: Annotated[
+        Path | None,
+        typer.Option("--camera", help="EuRoC cam0_sensor.yaml (T_BS, intrinsics)."),
+    ] = None,
+    output: _OutputOption = None,
+    fmt: _FormatOption = "mcap",
+    detections: _DetectionsOption = "lislam",
+    seed: Annotated[int, typer.Option(help="Random seed (landmark layout, noise).")] = 0,
+    landmarks: Annotated[int, typer.Option(help="Number of landmarks in the room.")] = 40,
+    frame_rate: Annotated[float, typer.Option(help="Landmark frame rate [Hz].")] = 20.0,
+    max_range: Annotated[float, typer.Option(help="Camera range [m].")] = 6.0,
+    landmark_noise: Annotated[float, typer.Option(help="Landmark noise std [m].")] = 0.01,
+    fov: Annotated[
+        float | None,
+        typer.Option(help="Field of view (full cone) [deg]; default: the camera's frustum."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
+) -> None:
+    """Semi-real log: real EuRoC IMU and ground truth, synthetic landmark detections."""
+    with _errors():
+        scenario = EurocScenario(
+            imu=imu,
+            groundtruth=groundtruth,
+            camera=camera,
+            seed=seed,
+            n_landmarks=landmarks,
+            frame_rate=frame_rate,
+            max_range=max_range,
+            landmark_noise=landmark_noise,
+            fov=fov,
+        )
+        sim = load_euroc(scenario)
+    _write_sim(sim, "euroc", output, fmt, detections, force)
 
 
 _ALIGN_HELP = "Alignment of the estimate for the aligned errors and figures."

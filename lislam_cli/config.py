@@ -20,6 +20,14 @@ from numpy.typing import NDArray
 from . import so3
 from .errors import ConfigError
 from .gains import ROS_GRAVITY, Gains, Gravity
+from .inputconfig import (
+    DetectionConfig,
+    FrameConfig,
+    GroundTruthConfig,
+    parse_detections,
+    parse_frames,
+    parse_ground_truth,
+)
 from .observer import BiasSettings, GateSettings, LandmarkInit, ObserverForm, ObserverSettings
 
 __all__ = ["DEFAULT_GAINS", "InitialEstimate", "RunConfig", "TopicConfig", "load_config"]
@@ -54,6 +62,7 @@ class TopicConfig:
     ground_truth_pose: str | None = None
     ground_truth_velocity: str | None = None
     ground_truth_map: str | None = None
+    tf_static: str | None = None
 
 
 @dataclass(frozen=True)
@@ -67,6 +76,9 @@ class RunConfig:
     )
     initial: InitialEstimate = field(default_factory=InitialEstimate)
     topics: TopicConfig = field(default_factory=TopicConfig)
+    frames: FrameConfig = field(default_factory=FrameConfig)  # see inputconfig.py
+    detections: DetectionConfig = field(default_factory=DetectionConfig)
+    ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
     map_frame: str = "map"
     reorder_window: float = 0.5  # [s] stamps may arrive this much out of order
 
@@ -105,6 +117,9 @@ class RunConfig:
                 "position": list(self.initial.position),
             },
             "topics": {k: v for k, v in vars(self.topics).items() if v is not None},
+            "frames": self.frames.as_dict(),
+            "detections": self.detections.as_dict(),
+            "ground_truth": self.ground_truth.as_dict(),
             "map_frame": self.map_frame,
             "reorder_window": self.reorder_window,
         }
@@ -265,9 +280,10 @@ def _topics(data: Mapping[str, Any]) -> TopicConfig:
     return TopicConfig(**values)
 
 
-def config_from_dict(data: Mapping[str, Any]) -> RunConfig:
-    """Validate a parsed YAML document (see ``docs/configuration.md``)."""
-    _check_keys("", data, {"observer", "initial", "topics", "map_frame", "reorder_window"})
+def config_from_dict(data: Mapping[str, Any], base: Path | None = None) -> RunConfig:
+    """Validate a parsed YAML document (``base``: the directory of relative paths)."""
+    inputs = {"frames", "detections", "ground_truth"}  # inputconfig.py
+    _check_keys("", data, {"observer", "initial", "topics", "map_frame", "reorder_window", *inputs})
     window = _number("reorder_window", data.get("reorder_window", 0.5))
     if window < 0.0:
         raise ConfigError(f"config key reorder_window must be >= 0, got {window}")
@@ -278,6 +294,11 @@ def config_from_dict(data: Mapping[str, Any]) -> RunConfig:
         observer=_observer(_mapping("observer", data.get("observer", {}))),
         initial=_initial(_mapping("initial", data.get("initial", {}))),
         topics=_topics(_mapping("topics", data.get("topics", {}))),
+        frames=parse_frames(_mapping("frames", data.get("frames") or {})),
+        detections=parse_detections(_mapping("detections", data.get("detections") or {})),
+        ground_truth=parse_ground_truth(
+            _mapping("ground_truth", data.get("ground_truth") or {}), base
+        ),
         map_frame=map_frame,
         reorder_window=window,
     )
@@ -300,6 +321,6 @@ def load_config(path: Path | None) -> RunConfig:
     if not isinstance(data, Mapping):
         raise ConfigError(f"{path}: a config file must be a YAML mapping")
     try:
-        return config_from_dict(data)
+        return config_from_dict(data, Path(path).parent)
     except ConfigError as err:
         raise ConfigError(f"{path}: {err}") from err

@@ -373,7 +373,8 @@ def load_euroc(sc: EurocScenario) -> EurocSimulation:
     positions = gt[keep_gt, 0:3]
     landmarks, room = _room_landmarks(sc, positions)
     gt_stamps = gt_t[keep_gt]
-    first, last = int(gt_stamps[0]), int(gt_stamps[-1])  # frames need the pose: inside
+    # frames need the pose (inside the ground truth) and an IMU sample before them
+    first, last = max(int(gt_stamps[0]), int(imu_t[keep_imu][0])), int(gt_stamps[-1])
     period = 1e9 / sc.frame_rate
     grid = np.round(np.arange(int((last - first) / period) + 1) * period).astype(np.int64)
     frames = first + grid[first + grid <= last]

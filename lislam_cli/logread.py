@@ -1,8 +1,13 @@
-"""Reading input logs through rosbags: MCAP files, ROS 1 bags, ROS 2 bag directories.
+"""Reading input logs: MCAP files, ROS 1 bags, ROS 2 bag directories.
 
-Every failure of the layers below (rosbags, the file system, corrupt or truncated data)
-becomes one :class:`LogError` line naming the file, and the topic and time where known.
-Messages are deserialised with the log's own embedded definitions.
+:func:`open_log` picks the reader: rosbags' ``AnyReader`` for ROS 1 bags, ROS 2 bags
+(sqlite3 or mcap storage) and MCAP files of the ros2 profile with CDR messages;
+:class:`mcapjson.McapReader` for MCAP files with JSON-encoded channels (or without the
+ros2 profile). Every failure of the layers below (rosbags, mcap, the file system, corrupt
+or truncated data) becomes one :class:`LogError` line naming the file, and the topic and
+time where known. Messages are deserialised with the log's own embedded definitions;
+types a log does not define (a ROS 2 Humble sqlite3 bag defines none) come from
+:func:`schemas.typestore`, which includes the third-party detection types.
 """
 
 from __future__ import annotations
@@ -10,55 +15,65 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Collection, Iterator, Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Self
+from typing import Any, Protocol, Self
 
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.rosbag1 import ReaderError as Reader1Error
-from rosbags.rosbag2 import ReaderError as Reader2Error
-from rosbags.serde import SerdeError
-from rosbags.typesys import TypesysError
+from rosbags.highlevel import AnyReader
 
 from .errors import LogError
+from .logtypes import RawMessage, TopicInfo
+from .logtypes import describe_error as _describe
+from .mcapjson import McapReader, wants_mcap_reader
 from .messages import format_stamp
 from .schemas import normalize_msgtype, typestore
 
-__all__ = ["LogReader", "RawMessage", "TopicInfo", "find_topics", "log_format", "open_log"]
+__all__ = [
+    "Log",
+    "LogReader",
+    "RawMessage",
+    "TopicInfo",
+    "find_topics",
+    "log_format",
+    "open_log",
+]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-_ROSBAGS_ERRORS = (AnyReaderError, Reader1Error, Reader2Error, SerdeError, TypesysError)
 _FORMAT_NAMES = {"mcap": "MCAP file", "ros1": "ROS 1 bag", "rosbag2": "ROS 2 bag"}
 
 
-@dataclass(frozen=True)
-class TopicInfo:
-    """A topic of a log: its message type and number of messages."""
+class Log(Protocol):
+    """An open log, whatever its format (what :func:`open_log` returns)."""
 
-    name: str
-    msgtype: str
-    count: int
+    @property
+    def path(self) -> Path: ...
 
+    @property
+    def format(self) -> str: ...
 
-@dataclass(frozen=True)
-class RawMessage:
-    """One deserialised message with its log time (ns)."""
+    @property
+    def start_ns(self) -> int: ...
 
-    topic: str
-    msgtype: str
-    log_time_ns: int
-    msg: Any
+    @property
+    def end_ns(self) -> int: ...
 
+    @property
+    def message_count(self) -> int: ...
 
-def _describe(err: BaseException) -> str:
-    """One line for a foreign exception."""
-    if isinstance(err, OSError) and err.strerror:
-        return err.strerror
-    text = " ".join(str(err).split())
-    if isinstance(err, _ROSBAGS_ERRORS):
-        return text or type(err).__name__
-    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+    def topics(self) -> dict[str, TopicInfo]: ...
+
+    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]: ...
+
+    def close(self) -> None: ...
+
+    def __enter__(self) -> Self: ...
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None: ...
 
 
 def log_format(path: Path) -> str:
@@ -98,6 +113,7 @@ class LogReader:
         try:
             self._reader = AnyReader([self._path], default_typestore=typestore())
             self._reader.open()
+            self._add_missing_types()
         except Exception as err:
             msg = f"{self._what}: {_describe(err)}"
             raise LogError(msg) from err
@@ -113,6 +129,17 @@ class LogReader:
             raise LogError(msg) from err
         self._message_count = count
         self._open = True
+
+    def _add_missing_types(self) -> None:
+        """Register the types a log uses but does not define from lislam's type store.
+
+        rosbags takes the default store only when a log defines no type at all.
+        """
+        have = self._reader.typestore.fielddefs
+        if all(c.msgtype in have for c in self._reader.connections):
+            return
+        default = typestore().fielddefs
+        self._reader.typestore.register({k: v for k, v in default.items() if k not in have})
 
     def _read_topics(self) -> dict[str, TopicInfo]:
         topics = {}
@@ -208,9 +235,12 @@ class LogReader:
         self.close()
 
 
-def open_log(path: str | os.PathLike[str]) -> LogReader:
-    """Open a log for reading; raises LogError if it cannot be read."""
-    return LogReader(path)
+def open_log(path: str | os.PathLike[str]) -> Log:
+    """Open a log for reading with the reader its format needs; LogError if it cannot."""
+    p = Path(path)
+    if log_format(p) == "mcap" and wants_mcap_reader(p):
+        return McapReader(p)
+    return LogReader(p)
 
 
 def find_topics(topics: Mapping[str, TopicInfo], msgtype: str) -> list[str]:

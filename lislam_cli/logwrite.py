@@ -1,5 +1,9 @@
 """Writing MCAP files (ros2 profile, CDR messages, ros2msg schemas) atomically.
 
+With ``encoding="json"`` the messages are JSON and the schemas JSON Schema instead
+(``schemas/README.md``: the shipped schemas for ``lislam_msgs``, generated ones for the
+other types), and the profile is empty (the ros2 profile requires CDR).
+
 The output goes to a temporary file next to the target and is renamed onto it only on
 success, so a failed run never leaves a partial file nor destroys an existing one. The
 bytes depend only on what is written: no wall clock, fixed compression (lz4, which
@@ -9,6 +13,7 @@ rosbags already needs, so every MCAP reader of the stack can decompress it).
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -17,7 +22,7 @@ from typing import IO, Any, Self
 
 from mcap.writer import CompressionType, IndexType, Writer
 
-from . import schemas
+from . import msgconvert, schemas
 from .errors import OutputError
 from .messages import format_stamp
 
@@ -87,8 +92,13 @@ class McapLogWriter:
         *,
         force: bool = False,
         inputs: Iterable[str | os.PathLike[str]] = (),
+        encoding: str = "cdr",
     ) -> None:
         """Check that ``path`` may be written (not an input, absent unless ``force``)."""
+        if encoding not in ("cdr", "json"):
+            msg = f"{path}: unknown MCAP message encoding {encoding!r} (cdr or json)"
+            raise OutputError(msg)
+        self._encoding = encoding
         self._path = Path(path)
         _check_output(self._path, force, inputs)
         self._tmp = self._path.resolve().parent / f".{self._path.name}.tmp-{os.getpid()}"
@@ -117,7 +127,7 @@ class McapLogWriter:
                 compression=CompressionType.LZ4,
                 index_types=IndexType.ALL,
             )
-            self._writer.start(profile="ros2", library=_LIBRARY)
+            self._writer.start(profile="ros2" if self._encoding == "cdr" else "", library=_LIBRARY)
         except OSError as err:
             self._discard()
             msg = f"{self._path}: cannot write {self._tmp.name}: {err.strerror or err}"
@@ -173,26 +183,44 @@ class McapLogWriter:
         schema_id = self._schemas.get(typename)
         if schema_id is None:
             try:
-                text = schemas.msgdef(typename)
+                text = self._schema_text(typename)
             except Exception as err:
                 msg = f"{self._path}: unknown message type {typename} for topic {topic}"
                 raise OutputError(msg) from err
-            schema_id = writer.register_schema(typename, "ros2msg", text.encode())
+            kind = "ros2msg" if self._encoding == "cdr" else "jsonschema"
+            schema_id = writer.register_schema(typename, kind, text.encode())
             self._schemas[typename] = schema_id
-        channel_id: int = writer.register_channel(
-            topic, "cdr", schema_id, {"offered_qos_profiles": QOS_PROFILES}
-        )
+        if self._encoding == "cdr":
+            channel_id: int = writer.register_channel(
+                topic, "cdr", schema_id, {"offered_qos_profiles": QOS_PROFILES}
+            )
+        else:
+            channel_id = writer.register_channel(topic, "json", schema_id, {})
         self._channels[topic] = (typename, channel_id)
         return channel_id
 
+    def _schema_text(self, typename: str) -> str:
+        if self._encoding == "cdr":
+            return schemas.msgdef(typename)
+        package, _, short = typename.split("/")
+        if typename in schemas.LISLAM_TYPES:
+            return schemas.schema_text(f"{package}/jsonschema/{short}.json")
+        return json.dumps(msgconvert.json_schema(typename, schemas.typestore()), indent=1)
+
+    def _serialise(self, msg: Any, typename: str) -> bytes:
+        if self._encoding == "cdr":
+            return bytes(schemas.typestore().serialize_cdr(msg, typename))
+        plain = msgconvert.to_plain(msg, typename, schemas.typestore())
+        return json.dumps(plain, separators=(",", ":"), allow_nan=False).encode()
+
     def write(self, topic: str, typename: str, msg: Any, stamp_ns: int) -> None:
-        """Serialise ``msg`` (a ``typename`` object) to CDR and write it at ``stamp_ns``."""
+        """Serialise ``msg`` (a ``typename`` object) and write it at ``stamp_ns``."""
         actual = getattr(type(msg), "__msgtype__", typename)
         if actual != typename:
             text = f"{self._path}: topic {topic}: message is a {actual}, not a {typename}"
             raise OutputError(text)
         try:
-            data = bytes(schemas.typestore().serialize_cdr(msg, typename))
+            data = self._serialise(msg, typename)
         except Exception as err:
             text = (
                 f"{self._path}: topic {topic} at {format_stamp(stamp_ns)}: "
@@ -202,7 +230,7 @@ class McapLogWriter:
         self.write_raw(topic, typename, data, stamp_ns)
 
     def write_raw(self, topic: str, typename: str, data: bytes, stamp_ns: int) -> None:
-        """Write pre-serialised CDR ``data`` with log and publish time ``stamp_ns``."""
+        """Write pre-serialised ``data`` (CDR, or JSON) with log and publish time ``stamp_ns``."""
         if not 0 <= stamp_ns <= _MAX_TIME:
             msg = f"{self._path}: topic {topic}: stamp {stamp_ns} ns is outside [0, 2^64)"
             raise OutputError(msg)

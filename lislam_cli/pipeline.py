@@ -1,14 +1,22 @@
 """``lislam run``: read a log, run the observer, write estimates and errors to MCAP.
 
-Inputs are merged across topics in header-stamp order through a bounded reordering
-window; at equal stamps the order is: true map, IMU, ground truth, landmark frame (so the
-estimate published at a stamp does not yet contain that stamp's frame, see
-``estimator.py``). Output topics (names and types are part of the interface):
+Before streaming, the static transforms (``/tf_static``, then ``frames.transforms`` of the
+configuration) and the IMU frame (``frames.imu``, else the first IMU message's frame_id)
+are read. Then the inputs are converted as they are read — detections to landmark
+frames in the IMU frame (``y_imu = R_IC y_cam + t_IC``, stamps plus
+``detections.time_offset``), ground truth to the IMU's truth (``groundtruth.py``) — and
+merged across topics in stamp order through a bounded reordering window; at equal stamps
+the order is: true map, IMU, ground truth, landmark frame (so the estimate published at a
+stamp does not yet contain that stamp's frame, see ``estimator.py``). Memory does not
+grow with the log's length. Output topics (names and types are part of the interface):
 
 * ``/lislam/pose`` ``geometry_msgs/msg/PoseStamped``: the estimated body (IMU) pose;
 * ``/lislam/odometry`` ``nav_msgs/msg/Odometry``: pose, body-frame velocity and gyro;
 * ``/lislam/landmarks`` ``lislam_msgs/msg/LandmarkArray``: the map after each frame;
 * ``/lislam/errors`` ``lislam_msgs/msg/ObserverErrors``: at ground-truth stamps;
+* ``/lislam/groundtruth/pose`` ``geometry_msgs/msg/PoseStamped`` and
+  ``/lislam/groundtruth/velocity`` ``geometry_msgs/msg/Vector3Stamped``: the truth of the
+  IMU the errors were computed against (after composing body -> IMU);
 * copies of the ground-truth topics.
 """
 
@@ -20,24 +28,30 @@ import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
 
-from . import __version__, messages, schemas
-from .config import RunConfig, TopicConfig
+from . import __version__, detections, messages, schemas
+from .config import RunConfig
 from .errors import LislamError, LogError
 from .estimator import Estimator
 from .evaluation import InstantErrors, TruthState, instant_errors
-from .events import GroundTruthPose, GroundTruthVelocity, ImuSample, LandmarkFrame, LandmarkMap
-from .logread import RawMessage, TopicInfo, find_topics, open_log
+from .events import ImuSample, LandmarkFrame, LandmarkMap
+from .frames import FrameTree, Transform, frame_to, normalize_frame, transforms_from_tf_msg
+from .groundtruth import BodyPose, TruthAssembler, body_poses_from_msg, load_map_file
+from .logread import Log, RawMessage, open_log
 from .logwrite import McapLogWriter
+from .messages import format_stamp
+from .resolve import ResolvedTopics, resolve_topics
 
 __all__ = [
     "ErrorSummary",
     "ResolvedTopics",
     "RunResult",
     "default_output_path",
+    "read_static_transforms",
     "resolve_topics",
     "run_log",
 ]
@@ -46,31 +60,13 @@ POSE_TOPIC = "/lislam/pose"
 ODOMETRY_TOPIC = "/lislam/odometry"
 LANDMARKS_TOPIC = "/lislam/landmarks"
 ERRORS_TOPIC = "/lislam/errors"
+TRUTH_POSE_TOPIC = "/lislam/groundtruth/pose"
+TRUTH_VELOCITY_TOPIC = "/lislam/groundtruth/velocity"
 
 ProgressCallback = Callable[[int, int], None]
 
 # Order of events that share a stamp.
 _MAP, _IMU, _TRUTH, _FRAME = 0, 1, 2, 3
-
-
-@dataclass(frozen=True)
-class ResolvedTopics:
-    """The topics a run uses (``None``: absent from the log)."""
-
-    imu: str
-    landmarks: str
-    ground_truth_pose: str | None
-    ground_truth_velocity: str | None
-    ground_truth_map: str | None
-
-    def roles(self) -> dict[str, str]:
-        """Topic name to role."""
-        out = {self.imu: "imu", self.landmarks: "landmarks"}
-        for role in ("ground_truth_pose", "ground_truth_velocity", "ground_truth_map"):
-            topic = getattr(self, role)
-            if topic is not None:
-                out[topic] = role
-        return out
 
 
 @dataclass(frozen=True)
@@ -110,85 +106,12 @@ def default_output_path(input_path: Path) -> Path:
     return p.with_name(f"{p.stem if p.is_file() else p.name}.lislam.mcap")
 
 
-def _is_truth_name(topic: str) -> bool:
-    t = topic.lower()
-    return any(key in t for key in ("groundtruth", "ground_truth", "mocap", "vicon"))
+@dataclass(frozen=True)
+class _Copy:
+    """A ground-truth message copied to the output as it is."""
 
-
-def _pick(
-    role: str,
-    key: str,
-    configured: str | None,
-    topics: dict[str, TopicInfo],
-    candidates: list[str],
-    required: bool,
-    path: Path,
-) -> str | None:
-    if configured is not None:
-        if configured not in topics:
-            raise LogError(f"{path}: topic {configured} (config topics.{key}) is not in the log")
-        return configured
-    if len(candidates) == 1:
-        return candidates[0]
-    if len(candidates) > 1:
-        raise LogError(
-            f"{path}: several {role} topics ({', '.join(sorted(candidates))}); "
-            f"choose one with config key topics.{key}"
-        )
-    if required:
-        raise LogError(f"{path}: no {role} topic in the log")
-    return None
-
-
-def resolve_topics(topics: dict[str, TopicInfo], cfg: TopicConfig, path: Path) -> ResolvedTopics:
-    """Choose the topics by configuration, else by message type (unique candidate).
-
-    Landmark arrays on a topic named like ground truth (``groundtruth``, ``mocap``,
-    ``vicon``) are the true map; others are detections. Outputs of an earlier run
-    (``/lislam/...``) are never inputs.
-    """
-    own = {t: i for t, i in topics.items() if not t.startswith("/lislam/")}
-    arrays = find_topics(own, schemas.LANDMARK_ARRAY)
-    imu = _pick("IMU", "imu", cfg.imu, topics, find_topics(own, schemas.IMU), True, path)
-    lms = _pick(
-        "landmark",
-        "landmarks",
-        cfg.landmarks,
-        topics,
-        [t for t in arrays if not _is_truth_name(t)],
-        True,
-        path,
-    )
-    pose = _pick(
-        "ground-truth pose",
-        "ground_truth_pose",
-        cfg.ground_truth_pose,
-        topics,
-        find_topics(own, schemas.POSE_STAMPED),
-        False,
-        path,
-    )
-    vel = _pick(
-        "ground-truth velocity",
-        "ground_truth_velocity",
-        cfg.ground_truth_velocity,
-        topics,
-        find_topics(own, schemas.VECTOR3_STAMPED),
-        False,
-        path,
-    )
-    true_map = _pick(
-        "true landmark map",
-        "ground_truth_map",
-        cfg.ground_truth_map,
-        topics,
-        [t for t in arrays if _is_truth_name(t)],
-        False,
-        path,
-    )
-    if imu is None or lms is None:  # pragma: no cover - _pick raised already
-        raise LogError(f"{path}: missing IMU or landmark topic")
-    return ResolvedTopics(imu, lms, pose, vel, true_map)
+    msgtype: str
+    msg: Any
 
 
 @dataclass(order=True)
@@ -197,25 +120,26 @@ class _Queued:
     order: int
     seq: int
     topic: str = field(compare=False)
-    role: str = field(compare=False)
-    msgtype: str = field(compare=False)
-    msg: object = field(compare=False)
+    event: object = field(compare=False)
 
 
 class _Reorder:
-    """Release messages in header-stamp order once they are ``window`` older than the
-    newest stamp seen; a message older than one already released is an error."""
+    """Release items in stamp order once they are ``window`` older than the newest stamp
+    seen; an input message older than one already released is an error."""
 
     def __init__(self, window_ns: int, path: Path) -> None:
         self._heap: list[_Queued] = []
         self._window = window_ns
         self._newest = -(2**63)
         self._released = -(2**63)
-        self._seq = 0
         self._path = path
+        self.late_truth = 0
 
     def push(self, item: _Queued) -> Iterator[_Queued]:
         if item.stamp_ns < self._released:
+            if isinstance(item.event, TruthState):  # completed one pose late: skip it
+                self.late_truth += 1
+                return
             late = (self._released - item.stamp_ns) * 1e-9
             raise LogError(
                 f"{self._path}: topic {item.topic}: stamp {_fmt(item.stamp_ns)} goes back "
@@ -240,18 +164,13 @@ def _fmt(stamp_ns: int) -> str:
     return f"{stamp_ns // 10**9}.{stamp_ns % 10**9:09d}"
 
 
-_ORDER = {
-    "ground_truth_map": _MAP,
-    "imu": _IMU,
-    "ground_truth_pose": _TRUTH,
-    "ground_truth_velocity": _TRUTH,
-    "landmarks": _FRAME,
-}
-
-
 def _header_stamp(raw: RawMessage, path: Path) -> int:
     header = getattr(raw.msg, "header", None)
     if header is None:
+        transforms = getattr(raw.msg, "transforms", None)  # tf2_msgs/TFMessage
+        if transforms is not None:
+            stamps = [messages.stamp_to_ns(t.header.stamp) for t in transforms]
+            return max(stamps) if stamps else raw.log_time_ns
         raise LogError(f"{path}: topic {raw.topic}: message of type {raw.msgtype} has no header")
     return messages.stamp_to_ns(header.stamp)
 
@@ -267,21 +186,157 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-class _Run:
-    """The state of one run: estimator, pending ground truth, accumulated errors."""
+def read_static_transforms(reader: Log, topic: str | None, config: RunConfig) -> FrameTree:
+    """The static transforms of ``topic`` (all of its messages) and then the config's."""
+    tree = FrameTree()
+    if topic is not None:
+        for raw in reader.messages([topic]):
+            try:
+                for edge in transforms_from_tf_msg(raw.msg):
+                    tree.add(edge)
+            except LogError as err:
+                raise LogError(
+                    f"{reader.path}: topic {topic} at {format_stamp(raw.log_time_ns)}: {err}"
+                ) from err
+    for edge in config.frames.transforms:
+        tree.add(edge)
+    return tree
+
+
+def _imu_frame(reader: Log, topic: str, config: RunConfig) -> str:
+    """``frames.imu``, else the frame_id of the first IMU message ('' without one)."""
+    if config.frames.imu is not None:
+        return config.frames.imu
+    for raw in reader.messages([topic]):
+        return normalize_frame(raw.msg.header.frame_id)
+    return ""
+
+
+def _known(tree: FrameTree) -> str:
+    edges = ", ".join(f"{e.parent}->{e.child}" for e in tree)
+    return f"known: {edges}" if edges else "no static transform in the log or the config"
+
+
+class _Inputs:
+    """Converts raw messages to events as they are read (frames, truth)."""
 
     def __init__(
-        self, config: RunConfig, topics: ResolvedTopics, writer: McapLogWriter, path: Path
+        self, config: RunConfig, topics: ResolvedTopics, tree: FrameTree, imu_frame: str, path: Path
     ) -> None:
         self.config = config
         self.topics = topics
+        self.tree = tree
+        self.imu_frame = imu_frame
+        self.path = path
+        self.rules = config.detections.rules
+        self.offset_ns = config.detections.time_offset_ns
+        self._to_imu: dict[str, Transform] = {}
+        self._assembler = TruthAssembler(topics.ground_truth_velocity is not None)
+        self._body: str | None = None  # the ground truth's body frame, once seen
+
+    def events(self, raw: RawMessage, role: str) -> list[tuple[int, int, object]]:
+        """``(stamp, order, event)`` of a raw message of ``role``."""
+        if role == "imu":
+            stamp = _header_stamp(raw, self.path)
+            return [(stamp, _IMU, messages.imu_from_msg(raw.msg, stamp))]
+        if role == "landmarks":
+            frame = self._frame(raw)
+            return [(frame.stamp_ns, _FRAME, frame)]
+        stamp = _header_stamp(raw, self.path)
+        out: list[tuple[int, int, object]] = [(stamp, _TRUTH, _Copy(raw.msgtype, raw.msg))]
+        if role == "ground_truth_map":
+            if self.config.ground_truth.map_file is None:
+                out = [(stamp, _MAP, _Copy(raw.msgtype, raw.msg))]
+                out.append((stamp, _MAP, messages.landmark_map_from_msg(raw.msg)))
+        elif role == "ground_truth_velocity":
+            self._truth_assembler().add_velocity(messages.velocity_from_msg(raw.msg))
+        else:
+            gt = self.config.ground_truth
+            for pose in body_poses_from_msg(raw.msgtype, raw.msg, gt.world_frame, gt.body_frame):
+                assembler = self._truth_assembler(pose)
+                out += [(t.stamp_ns, _TRUTH, t) for t in assembler.add_pose(pose)]
+        return out
+
+    def finish(self) -> list[tuple[int, int, object]]:
+        return [(t.stamp_ns, _TRUTH, t) for t in self._assembler.finish()]
+
+    @property
+    def truth_without_velocity(self) -> int:
+        return self._assembler.without_velocity
+
+    def _frame(self, raw: RawMessage) -> LandmarkFrame:
+        frame = detections.frame_from_msg(raw.msgtype, raw.msg, self.rules)
+        frame = LandmarkFrame(
+            frame.stamp_ns + self.offset_ns, frame.ids, frame.positions, frame.frame_id
+        )
+        if frame.frame_id in ("", self.imu_frame):
+            return LandmarkFrame(frame.stamp_ns, frame.ids, frame.positions, self.imu_frame)
+        to_imu = self._to_imu.get(frame.frame_id)
+        if to_imu is None:
+            if not self.imu_frame:
+                raise LogError(
+                    f"at {format_stamp(frame.stamp_ns)}: landmarks are in frame "
+                    f"'{frame.frame_id}' but the IMU messages name no frame; set config "
+                    "frames.imu"
+                )
+            found = self.tree.lookup(self.imu_frame, frame.frame_id)
+            if found is None:
+                raise LogError(
+                    f"at {format_stamp(frame.stamp_ns)}: landmarks are in frame "
+                    f"'{frame.frame_id}' and no transform from it to the IMU frame "
+                    f"'{self.imu_frame}' is known ({_known(self.tree)}; add one to "
+                    "/tf_static or config frames.transforms)"
+                )
+            to_imu = self._to_imu[frame.frame_id] = found
+        return frame_to(frame, to_imu, self.imu_frame)
+
+    def _truth_assembler(self, pose: BodyPose | None = None) -> TruthAssembler:
+        """The assembler; the first pose fixes the body frame and its transform to the IMU."""
+        if pose is None or self._body is not None:
+            if pose is not None:
+                self._check_body(pose)
+            return self._assembler
+        body = self._check_body(pose)
+        if body and self.imu_frame and body != self.imu_frame:
+            T_BI = self.tree.lookup(body, self.imu_frame)
+            if T_BI is None:
+                raise LogError(
+                    f"at {format_stamp(pose.stamp_ns)}: the ground truth is the pose of frame "
+                    f"'{body}' and no transform from it to the IMU frame '{self.imu_frame}' "
+                    f"is known ({_known(self.tree)}; add one to config frames.transforms)"
+                )
+            self._assembler.set_body_to_imu(T_BI)
+        self._body = body
+        return self._assembler
+
+    def _check_body(self, pose: BodyPose) -> str:
+        configured = self.config.ground_truth.body_frame
+        if configured is not None and pose.body and pose.body != configured:
+            raise LogError(
+                f"at {format_stamp(pose.stamp_ns)}: the ground truth is the pose of frame "
+                f"'{pose.body}', but config ground_truth.body_frame is '{configured}'"
+            )
+        body = pose.body or configured or self.imu_frame
+        if self._body is not None and body != self._body:
+            raise LogError(
+                f"at {format_stamp(pose.stamp_ns)}: the ground truth changes its body frame "
+                f"from '{self._body}' to '{body}'"
+            )
+        return body
+
+
+class _Run:
+    """The state of one run: estimator, true map, accumulated errors."""
+
+    def __init__(
+        self, config: RunConfig, writer: McapLogWriter, path: Path, imu_frame: str
+    ) -> None:
+        self.config = config
         self.writer = writer
         self.path = path
         self.estimator = Estimator(config.observer, config.initial)
         self.true_map: LandmarkMap | None = None
-        self.poses: dict[int, GroundTruthPose] = {}
-        self.velocities: dict[int, GroundTruthVelocity] = {}
-        self.imu_frame = ""
+        self.imu_frame = imu_frame
         self.first_ns: int | None = None
         self.last_ns: int | None = None
         self.err_sq = np.zeros(3)
@@ -300,28 +355,23 @@ class _Run:
             ) from err
 
     def _handle(self, item: _Queued) -> None:
-        role = item.role
-        if role == "imu":
-            self._imu(messages.imu_from_msg(item.msg, item.stamp_ns))
-        elif role == "landmarks":
-            self._frame(messages.landmarks_from_msg(item.msg))
-        else:
-            self.writer.write(item.topic, item.msgtype, item.msg, item.stamp_ns)
-            if role == "ground_truth_map":
-                self.true_map = messages.landmark_map_from_msg(item.msg)
-            elif role == "ground_truth_pose":
-                pose = messages.pose_from_msg(item.msg)
-                self.poses[pose.stamp_ns] = pose
-                self._truth(pose.stamp_ns)
-            else:
-                vel = messages.velocity_from_msg(item.msg)
-                self.velocities[vel.stamp_ns] = vel
-                self._truth(vel.stamp_ns)
+        ev = item.event
+        if isinstance(ev, ImuSample):
+            self._imu(ev)
+        elif isinstance(ev, LandmarkFrame):
+            self._frame(ev)
+        elif isinstance(ev, _Copy):
+            self.writer.write(
+                item.topic, schemas.normalize_msgtype(ev.msgtype), ev.msg, item.stamp_ns
+            )
+        elif isinstance(ev, LandmarkMap):
+            self.true_map = ev
+        elif isinstance(ev, TruthState):
+            self._truth(ev)
 
     def _imu(self, sample: ImuSample) -> None:
         if self.first_ns is None:
             self.first_ns = sample.stamp_ns
-            self.imu_frame = sample.frame_id
         self.last_ns = sample.stamp_ns
         state = self.estimator.on_imu(sample)
         frame = self.config.map_frame
@@ -342,13 +392,6 @@ class _Run:
         )
 
     def _frame(self, frame: LandmarkFrame) -> None:
-        if self.estimator.started and frame.frame_id not in ("", self.imu_frame):
-            raise LogError(
-                f"at {_fmt(frame.stamp_ns)}: landmarks are in frame '{frame.frame_id}' but the "
-                f"IMU is '{self.imu_frame}', and no transform between them is known"
-            )
-        if not np.all(np.isfinite(frame.positions)):
-            raise LogError(f"at {_fmt(frame.stamp_ns)}: landmark position is NaN or Inf")
         if self.estimator.on_frame(frame) is None:
             return
         state = self.estimator.state
@@ -359,31 +402,25 @@ class _Run:
             state.stamp_ns,
         )
 
-    def _truth(self, stamp_ns: int) -> None:
-        need_velocity = self.topics.ground_truth_velocity is not None
-        pose = self.poses.get(stamp_ns)
-        vel = self.velocities.get(stamp_ns)
-        if pose is None or (need_velocity and vel is None):
-            self._trim(stamp_ns)
+    def _truth(self, truth: TruthState) -> None:
+        world = self.config.map_frame
+        stamp = truth.stamp_ns
+        self.writer.write(
+            TRUTH_POSE_TOPIC,
+            schemas.POSE_STAMPED,
+            messages.pose_stamped_msg(stamp, world, truth.R, truth.x),
+            stamp,
+        )
+        self.writer.write(
+            TRUTH_VELOCITY_TOPIC,
+            schemas.VECTOR3_STAMPED,
+            messages.vector3_stamped_msg(stamp, world, truth.v),
+            stamp,
+        )
+        if not self.estimator.started or stamp < self.estimator.state.stamp_ns:
             return
-        del self.poses[stamp_ns]
-        self.velocities.pop(stamp_ns, None)
-        if not need_velocity or vel is None or not self.estimator.started:
-            return
-        if stamp_ns < self.estimator.state.stamp_ns:
-            return
-        state = self.estimator.state_at(stamp_ns)
-        truth = TruthState(stamp_ns, pose.rotation, vel.velocity, pose.position)
-        errs = instant_errors(truth, state, self.true_map, self.config.observer)
-        self._record(errs)
-
-    def _trim(self, stamp_ns: int) -> None:
-        """Drop unmatched ground truth older than the reorder window (bounded memory)."""
-        horizon = stamp_ns - int(self.config.reorder_window * 1e9) - 1
-        for table in (self.poses, self.velocities):
-            if len(table) > 64:
-                for old in [t for t in table if t < horizon]:
-                    del table[old]
+        state = self.estimator.state_at(stamp)
+        self._record(instant_errors(truth, state, self.true_map, self.config.observer))
 
     def _record(self, e: InstantErrors) -> None:
         self.err_samples += 1
@@ -441,29 +478,47 @@ def run_log(
     config = config or RunConfig()
     input_path = Path(input_path)
     out = Path(output_path) if output_path is not None else default_output_path(input_path)
+    true_map = None
+    if config.ground_truth.map_file is not None:
+        world = config.ground_truth.world_frame or "world"
+        true_map = load_map_file(config.ground_truth.map_file, world)
     with open_log(input_path) as reader:
-        topics = resolve_topics(reader.topics(), config.topics, input_path)
-        roles = topics.roles()
         infos = reader.topics()
+        topics = resolve_topics(infos, config, input_path)
+        roles = topics.roles()
+        tree = read_static_transforms(reader, topics.tf_static, config)
+        imu_frame = _imu_frame(reader, topics.imu, config)
+        inputs = _Inputs(config, topics, tree, imu_frame, input_path)
         total = sum(infos[t].count for t in roles)
         warnings: list[str] = []
-        if topics.ground_truth_pose is not None and topics.ground_truth_velocity is None:
-            warnings.append("ground-truth pose without velocity: no /lislam/errors written")
         with McapLogWriter(out, force=force, inputs=(input_path,)) as writer:
-            run = _Run(config, topics, writer, input_path)
+            run = _Run(config, writer, input_path, imu_frame)
+            run.true_map = true_map
             counts = dict.fromkeys(roles, 0)
             reorder = _Reorder(int(config.reorder_window * 1e9), input_path)
+            seq = 0
             done = 0
+
+            def push(topic: str, events: list[tuple[int, int, object]]) -> None:
+                nonlocal seq
+                for stamp, order, event in events:
+                    for ready in reorder.push(_Queued(stamp, order, seq, topic, event)):
+                        run.handle(ready)
+                    seq += 1
+
             for raw in reader.messages(list(roles)):
                 role = roles[raw.topic]
-                stamp = _header_stamp(raw, input_path)
                 counts[raw.topic] += 1
-                item = _Queued(stamp, _ORDER[role], done, raw.topic, role, raw.msgtype, raw.msg)
-                for ready in reorder.push(item):
-                    run.handle(ready)
+                try:
+                    events = inputs.events(raw, role)
+                except LogError as err:
+                    raise LogError(f"{input_path}: topic {raw.topic}: {err}") from err
+                push(raw.topic, events)
                 done += 1
                 if progress is not None and done % 2000 == 0:
                     progress(done, total)
+            if topics.ground_truth_pose is not None:
+                push(topics.ground_truth_pose, inputs.finish())
             for ready in reorder.flush():
                 run.handle(ready)
             if progress is not None:
@@ -472,6 +527,16 @@ def run_log(
                 raise LogError(f"{input_path}: topic {topics.imu}: no IMU message")
             if run.estimator.counts().frames == 0:
                 raise LogError(f"{input_path}: topic {topics.landmarks}: no landmark frame")
+            if topics.ground_truth_pose is not None and inputs.truth_without_velocity > 2:
+                warnings.append(
+                    f"{inputs.truth_without_velocity} ground-truth poses had no velocity "
+                    "(no velocity at their stamp, or a gap): no errors at their stamps"
+                )
+            if reorder.late_truth:
+                warnings.append(
+                    f"{reorder.late_truth} ground-truth samples completed after the reorder "
+                    "window passed them: no errors at their stamps"
+                )
             writer.add_metadata(
                 "lislam",
                 {
@@ -481,6 +546,7 @@ def run_log(
                     "config": yaml.safe_dump(config.as_dict(), sort_keys=True),
                     "imu_topic": topics.imu,
                     "landmark_topic": topics.landmarks,
+                    "imu_frame": imu_frame,
                 },
             )
     est = run.estimator.counts()

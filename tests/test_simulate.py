@@ -126,7 +126,7 @@ def test_logs_read_without_lislam(tmp_path: Path) -> None:
         frames = 0
         for _, _channel, message in reader.iter_messages(topics=["/landmarks"]):
             msg: Any = store.deserialize_cdr(message.data, "lislam_msgs/msg/LandmarkArray")
-            assert msg.header.frame_id == "imu"
+            assert msg.header.frame_id == "camera"  # the camera transform is in /tf_static
             assert all(lm.id >= 1 for lm in msg.landmarks)
             frames += 1
         assert frames == 41
@@ -136,6 +136,7 @@ def test_logs_read_without_lislam(tmp_path: Path) -> None:
     assert counts["/groundtruth/pose"] == 401
     assert counts["/groundtruth/velocity"] == 401
     assert counts["/groundtruth/landmarks"] == 1
+    assert counts["/tf_static"] == 1
 
 
 def _types_from_ros2msg(name: str, text: str) -> dict[str, Any]:

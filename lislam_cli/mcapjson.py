@@ -1,0 +1,192 @@
+"""Reading MCAP files that rosbags cannot: JSON-encoded channels, or no ros2 profile.
+
+Channels with ``message_encoding: json`` are decoded with :mod:`json` and built into
+objects of :func:`schemas.typestore` by the schema's name (``schema_encoding:
+jsonschema``, the name a ROS type such as ``lislam_msgs/msg/LandmarkArray``), so the
+``messages.*_from_msg`` readers and the output writer take them unchanged. Every field
+of the type must be present (the JSON Schemas of ``schemas/`` require them all); a time
+may spell ``nanosec`` as ``nsec``. Channels with ``message_encoding: cdr`` and a
+``ros2msg`` schema are decoded with the schema embedded in the file. Other encodings are
+listed but cannot be read.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from collections.abc import Collection, Iterator
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Self
+
+from mcap.reader import McapReader as _LibReader
+from mcap.reader import make_reader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+from . import msgconvert, schemas
+from .errors import LislamError, LogError
+from .logtypes import RawMessage, TopicInfo, describe_error
+from .messages import format_stamp
+
+__all__ = ["McapReader", "wants_mcap_reader"]
+
+
+def wants_mcap_reader(path: Path) -> bool:
+    """True for an MCAP file rosbags refuses: a non-ros2 profile or a non-CDR channel.
+
+    Anything unreadable answers False, so that rosbags reports the damage as usual.
+    """
+    try:
+        with path.open("rb") as file:
+            reader = make_reader(file)
+            if reader.get_header().profile != "ros2":
+                return True
+            summary = reader.get_summary()
+            if summary is None:
+                return False
+            return any(c.message_encoding != "cdr" for c in summary.channels.values())
+    except Exception:
+        return False
+
+
+class McapReader:
+    """An open MCAP file read with the ``mcap`` library (same interface as LogReader)."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        """Open ``path`` and read its summary; LogError if it cannot be read."""
+        self._path = Path(path)
+        self._what = f"{self._path}: cannot read MCAP file"
+        self._file: IO[bytes] | None = None
+        try:
+            self._file = self._path.open("rb")
+            self._reader: _LibReader = make_reader(self._file)
+            self._reader.get_header()
+            summary = self._reader.get_summary()
+        except Exception as err:
+            self._close_file()
+            raise LogError(f"{self._what}: {describe_error(err)}") from err
+        if summary is None or summary.statistics is None:
+            self._close_file()
+            raise LogError(f"{self._what}: no summary section (the file is incomplete)")
+        self._schemas = summary.schemas
+        self._channels = summary.channels
+        counts = summary.statistics.channel_message_counts
+        topics: dict[str, TopicInfo] = {}
+        for cid, ch in sorted(self._channels.items()):
+            schema = self._schemas.get(ch.schema_id)
+            msgtype = schemas.normalize_msgtype(schema.name) if schema is not None else ""
+            old = topics.get(ch.topic)
+            count = counts.get(cid, 0) + (old.count if old else 0)
+            topics[ch.topic] = TopicInfo(ch.topic, msgtype, count)
+        self._topics = dict(sorted(topics.items()))
+        stats = summary.statistics
+        self._count = int(stats.message_count)
+        self._start = int(stats.message_start_time) if self._count else 0
+        self._end = int(stats.message_end_time) if self._count else 0
+        self._stores: dict[int, Typestore] = {}
+
+    @property
+    def path(self) -> Path:
+        """The log's path."""
+        return self._path
+
+    @property
+    def format(self) -> str:
+        """``"mcap"``."""
+        return "mcap"
+
+    @property
+    def start_ns(self) -> int:
+        """Log time of the first message (0 for a log without messages)."""
+        return self._start
+
+    @property
+    def end_ns(self) -> int:
+        """Log time of the last message, inclusive (0 for a log without messages)."""
+        return self._end
+
+    @property
+    def message_count(self) -> int:
+        """Number of messages on all topics."""
+        return self._count
+
+    def topics(self) -> dict[str, TopicInfo]:
+        """The topics by name (sorted)."""
+        return dict(self._topics)
+
+    def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
+        """The messages of ``topics`` in log-time order; unknown topics raise LogError."""
+        if self._file is None:
+            raise LogError(f"{self._path}: log is closed")
+        wanted = set(topics)
+        if missing := sorted(wanted - self._topics.keys()):
+            raise LogError(f"{self._path}: no topic {', '.join(missing)} in the log")
+        return self._iterate(wanted)
+
+    def _iterate(self, wanted: set[str]) -> Iterator[RawMessage]:
+        if not wanted:
+            return
+        source = self._reader.iter_messages(topics=sorted(wanted), log_time_order=True)
+        while True:
+            try:
+                schema, channel, message = next(source)
+            except StopIteration:
+                return
+            except Exception as err:
+                raise LogError(f"{self._what}: {describe_error(err)}") from err
+            msgtype = schemas.normalize_msgtype(schema.name) if schema is not None else ""
+            where = f"{self._path}: topic {channel.topic} at {format_stamp(message.log_time)}"
+            try:
+                msg = self._decode(channel.id, channel.message_encoding, msgtype, message.data)
+            except LislamError as err:
+                raise LogError(f"{where}: cannot decode {msgtype}: {err}") from err
+            except Exception as err:
+                raise LogError(f"{where}: cannot decode {msgtype}: {describe_error(err)}") from err
+            yield RawMessage(channel.topic, msgtype, int(message.log_time), msg)
+
+    def _decode(self, channel_id: int, encoding: str, msgtype: str, data: bytes) -> Any:
+        if encoding == "json":
+            value = json.loads(data)
+            if msgtype not in schemas.typestore().types:
+                raise LogError(f"unknown message type {msgtype!r} (not a ROS type lislam knows)")
+            return msgconvert.build(value, msgtype, schemas.typestore(), strict=True)
+        if encoding == "cdr":
+            return self._store(channel_id, msgtype).deserialize_cdr(data, msgtype)
+        raise LogError(f"message encoding {encoding!r} is not supported (cdr or json)")
+
+    def _store(self, channel_id: int, msgtype: str) -> Typestore:
+        """The type store of the channel's embedded ros2msg schema."""
+        store = self._stores.get(channel_id)
+        if store is None:
+            schema = self._schemas.get(self._channels[channel_id].schema_id)
+            if schema is None or schema.encoding != "ros2msg":
+                raise LogError("a CDR channel needs a ros2msg schema")
+            store = get_typestore(Stores.EMPTY)
+            store.register(get_types_from_msg(schema.data.decode(), msgtype))
+            self._stores[channel_id] = store
+        return store
+
+    def _close_file(self) -> None:
+        file, self._file = self._file, None
+        if file is not None:
+            with contextlib.suppress(OSError):
+                file.close()
+
+    def close(self) -> None:
+        """Close the log (idempotent)."""
+        self._close_file()
+
+    def __enter__(self) -> Self:
+        """Return self (the log is open already)."""
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        """Close the log."""
+        self.close()
