@@ -302,6 +302,7 @@ def innovation_figure(run: RunData) -> Figure | None:
 def _render(fig: Figure) -> tuple[bytes, bytes, int, int]:
     png, svg = io.BytesIO(), io.BytesIO()
     fig.savefig(png, format="png", metadata={"Software": None})
+    fig.set_layout_engine("none")  # keep the layout the PNG computed: SVG twice as fast
     fig.savefig(svg, format="svg", metadata={"Date": None})
     width, height = (math.ceil(v * DPI) for v in fig.get_size_inches())
     return png.getvalue(), svg.getvalue(), width, height

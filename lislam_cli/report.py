@@ -125,7 +125,9 @@ def _num(value: float | None, scale: Any = float) -> str:
 
 
 def _table(head: list[str], rows: list[list[str]], numeric_from: int = 1) -> str:
-    out = ["<table>", "<tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
+    out = ["<table>"]
+    if head:
+        out.append("<tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>")
     for row in rows:
         cells = [
             f'<td class="num">{c}</td>' if k >= numeric_from else f"<td>{c}</td>"
@@ -228,7 +230,7 @@ def _info_html(run: RunData, ev: Evaluation) -> str:
             alignment + (f", fitted from t = {ev.align_start:.3f} s" if ev.align_start else ""),
         ],
     ]
-    return _table(["", ""], rows, numeric_from=99)
+    return _table([], rows, numeric_from=99)
 
 
 def _figure_html(fig: RenderedFigure, ev: Evaluation) -> str:
