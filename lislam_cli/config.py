@@ -34,7 +34,7 @@ __all__ = ["DEFAULT_GAINS", "InitialEstimate", "RunConfig", "TopicConfig", "load
 
 Array = NDArray[np.float64]
 
-DEFAULT_GAINS = Gains(k_R=2.0, k_v=2.0, k_x=2.0, k_p=2.0)
+DEFAULT_GAINS = Gains(k_R=2.0, k_v=6.0, k_x=2.0, k_p=4.0)
 # Chosen on semi-real EuRoC logs (benchmarks/robustness.py, docs/robustness.md).
 DEFAULT_BIAS = BiasSettings(k_tilt=0.1, k_map=0.3, k_accel=1.0, gyro_max=0.2, accel_max=0.5)
 DEFAULT_GATE = GateSettings(factor=5.0, min_distance=0.5, reinit_after=3)

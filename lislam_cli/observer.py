@@ -279,6 +279,34 @@ def _misalignment(y: Array, y_hat: Array) -> Array:
     return eps
 
 
+def _update_biases(
+    state: ObserverState,
+    R_new: Array,
+    omega: Array,
+    s: Array,
+    y: Array,
+    rows: NDArray[np.intp],
+    h: float,
+    settings: ObserverSettings,
+) -> tuple[Array, Array]:
+    """The integral actions of ``docs/observer.md`` section 5, clamped."""
+    bias = settings.bias
+    if not bias.enabled:
+        return state.b_g, state.b_a
+    d_body = R_new.T @ settings.gravity.d
+    eps = np.zeros(3)
+    if bias.k_yaw > 0.0 or bias.k_map > 0.0:
+        eps = _misalignment(y, (state.p[rows] - state.x) @ state.R)
+    b_g = (
+        state.b_g
+        - h * bias.k_tilt * (R_new.T @ omega)
+        + h * bias.k_yaw * float(eps @ d_body) * d_body
+        + h * bias.k_map * eps
+    )
+    b_a = state.b_a + h * bias.k_accel * (R_new.T @ (s / len(rows)))
+    return _clamp(b_g, bias.gyro_max), _clamp(b_a, bias.accel_max)
+
+
 def _clamp(v: Array, limit: float) -> Array:
     n = float(np.linalg.norm(v))
     return v * (limit / n) if n > limit else v
@@ -331,21 +359,7 @@ def correct(
     w_p = np.zeros_like(state.p)
     w_p[rows] = gains.k_p * r
     R_new = Q @ state.R
-    b_g, b_a = state.b_g, state.b_a
-    bias = settings.bias
-    if bias.enabled:
-        d_body = R_new.T @ d
-        eps = np.zeros(3)
-        if bias.k_yaw > 0.0 or bias.k_map > 0.0:
-            eps = _misalignment(y, (state.p[rows] - state.x) @ state.R)
-        b_g = (
-            b_g
-            - h * bias.k_tilt * (R_new.T @ omega)
-            + h * bias.k_yaw * float(eps @ d_body) * d_body
-            + h * bias.k_map * eps
-        )
-        b_a = b_a + h * bias.k_accel * (R_new.T @ (s / m))
-        b_g, b_a = _clamp(b_g, bias.gyro_max), _clamp(b_a, bias.accel_max)
+    b_g, b_a = _update_biases(state, R_new, omega, s, y, rows, h, settings)
     new = replace(
         state,
         R=R_new,

@@ -1,0 +1,154 @@
+"""Run the estimator over an in-memory event stream with ground truth, and score it.
+
+For simulations and semi-real logs (``simulate``, ``euroc``): no files, the same
+estimator and the same errors as ``lislam run``. Used by the benchmarks and the tests of
+the robustness claims (``docs/robustness.md``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .alignment import align_4dof
+from .config import InitialEstimate
+from .estimator import Estimator
+from .evaluation import TruthState, instant_errors
+from .events import GroundTruthPose, GroundTruthVelocity, ImuSample, LandmarkFrame, LandmarkMap
+from .gains import Gravity
+from .observer import ObserverSettings
+
+__all__ = ["Replay", "Scores", "replay"]
+
+Array = NDArray[np.float64]
+Event = ImuSample | LandmarkFrame | GroundTruthPose | GroundTruthVelocity
+
+
+@dataclass(frozen=True)
+class Scores:
+    """RMS errors from ``t_eval`` on (seconds after the first ground truth)."""
+
+    finite: bool
+    tilt_deg: float  # reduced attitude error
+    body_velocity: float  # [m/s]
+    landmark: float  # [m] relative landmark errors, every estimated landmark
+    position_4dof: float  # [m] after the 4-DoF alignment over the scored span
+    seconds_per_imu: float
+
+
+@dataclass(frozen=True)
+class Replay:
+    """Per ground-truth stamp: time [s], errors, estimated and true positions."""
+
+    t: Array
+    tilt: Array  # [rad]
+    body_velocity: Array
+    landmark_rms: Array
+    landmark_max: Array
+    estimate_x: Array  # (n, 3)
+    truth_x: Array
+    seconds_per_imu: float
+    gravity: Gravity
+
+    def first_below(self, threshold: float) -> float | None:
+        """First time after which the tilt error stays below ``threshold`` [rad]."""
+        above = np.nonzero(~(self.tilt < threshold))[0]
+        if len(above) == 0:
+            return float(self.t[0])
+        if above[-1] == len(self.t) - 1:
+            return None
+        return float(self.t[above[-1] + 1])
+
+    def scores(self, t_eval: float = 10.0) -> Scores:
+        sel = self.t >= t_eval
+        finite = bool(
+            np.all(np.isfinite(self.tilt))
+            and np.all(np.isfinite(self.estimate_x))
+            and np.all(np.isfinite(self.landmark_rms))
+        )
+        if not finite or not np.any(sel):
+            nan = math.nan
+            return Scores(finite, nan, nan, nan, nan, self.seconds_per_imu)
+        est, ref = self.estimate_x[sel], self.truth_x[sel]
+        tf = align_4dof(est, ref, self.gravity)
+        pos = float(np.sqrt(np.mean(np.sum((ref - tf.points(est)) ** 2, axis=1))))
+        return Scores(
+            finite=True,
+            tilt_deg=math.degrees(float(np.sqrt(np.mean(self.tilt[sel] ** 2)))),
+            body_velocity=float(np.sqrt(np.mean(self.body_velocity[sel] ** 2))),
+            landmark=float(np.sqrt(np.mean(self.landmark_rms[sel] ** 2))),
+            position_4dof=pos,
+            seconds_per_imu=self.seconds_per_imu,
+        )
+
+
+def replay(
+    events: Iterable[Event],
+    true_map: LandmarkMap,
+    observer: ObserverSettings,
+    initial: InitialEstimate,
+) -> Replay:
+    """Feed ``events`` (landmark frames in the IMU frame, stamp order) to an estimator.
+
+    Errors are taken at every ground-truth stamp that has both a pose and a velocity.
+    A non-finite estimate stops the replay (the scores say ``finite=False``).
+    """
+    est = Estimator(observer, initial)
+    pose: GroundTruthPose | None = None
+    rows: list[tuple[float, ...]] = []
+    xs: list[Array] = []
+    truths: list[Array] = []
+    t0: int | None = None
+    spent = 0.0
+    n_imu = 0
+    for ev in events:
+        if isinstance(ev, ImuSample):
+            tic = time.perf_counter()
+            est.on_imu(ev)
+            spent += time.perf_counter() - tic
+            n_imu += 1
+        elif isinstance(ev, LandmarkFrame):
+            tic = time.perf_counter()
+            est.on_frame(ev)
+            spent += time.perf_counter() - tic
+        elif isinstance(ev, GroundTruthPose):
+            pose = ev
+        elif pose is not None and pose.stamp_ns == ev.stamp_ns and est.started:
+            if ev.stamp_ns < est.state.stamp_ns:
+                continue
+            state = est.state_at(ev.stamp_ns)
+            truth = TruthState(ev.stamp_ns, pose.rotation, ev.velocity, pose.position)
+            e = instant_errors(truth, state, true_map, observer)
+            t0 = ev.stamp_ns if t0 is None else t0
+            lm = e.landmark_errors
+            rms = float(np.sqrt(np.mean(lm**2))) if len(lm) else 0.0
+            rows.append(
+                (
+                    (ev.stamp_ns - t0) * 1e-9,
+                    e.reduced_attitude,
+                    e.body_velocity,
+                    rms,
+                    e.max_landmark,
+                )
+            )
+            xs.append(state.x)
+            truths.append(pose.position)
+            if not np.all(np.isfinite(state.x)):
+                break
+    data = np.array(rows, dtype=np.float64).reshape(-1, 5)
+    return Replay(
+        t=data[:, 0],
+        tilt=data[:, 1],
+        body_velocity=data[:, 2],
+        landmark_rms=data[:, 3],
+        landmark_max=data[:, 4],
+        estimate_x=np.array(xs, dtype=np.float64).reshape(-1, 3),
+        truth_x=np.array(truths, dtype=np.float64).reshape(-1, 3),
+        seconds_per_imu=spent / max(n_imu, 1),
+        gravity=observer.gravity,
+    )

@@ -1,0 +1,85 @@
+"""Issue 4's claims on logs the tests can make: biases, re-observation, never NaN.
+
+The semi-real EuRoC checks run when ``../shared/realdata`` is present (else skip).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from lislam_cli import so3
+from lislam_cli.alignment import align_4dof
+from lislam_cli.config import InitialEstimate, RunConfig
+from lislam_cli.estimator import Estimator
+from lislam_cli.events import ImuSample, LandmarkFrame
+from lislam_cli.observer import BiasSettings
+from lislam_cli.replay import Replay, replay
+from lislam_cli.simulate import Figure8Scenario, simulate
+
+DEFAULT = RunConfig().observer
+NO_BIAS = replace(DEFAULT, bias=BiasSettings())
+BIG_BIAS = Figure8Scenario(
+    duration=40.0, gyro_bias=(0.03, -0.04, 0.02), accel_bias=(0.1, -0.1, 0.15)
+)
+
+
+@pytest.fixture(scope="module")
+def big_bias_events() -> list[object]:
+    return list(simulate(BIG_BIAS).events())
+
+
+def test_bias_estimation_removes_most_of_the_bias_error(big_bias_events: list[object]) -> None:
+    true_map = simulate(BIG_BIAS).true_map
+    plain = replay(big_bias_events, true_map, NO_BIAS, InitialEstimate()).scores()  # type: ignore[arg-type]
+    ours = replay(big_bias_events, true_map, DEFAULT, InitialEstimate()).scores()  # type: ignore[arg-type]
+    assert plain.finite
+    assert ours.finite
+    assert plain.tilt_deg > 3.0  # the bias-free model shows the bias
+    assert ours.tilt_deg < 0.4 * plain.tilt_deg
+    assert ours.body_velocity < 0.4 * plain.body_velocity
+    assert ours.position_4dof < 0.6 * plain.position_4dof
+
+
+def test_gyro_bias_estimate_converges(big_bias_events: list[object]) -> None:
+    est = Estimator(DEFAULT, InitialEstimate())
+    for ev in big_bias_events:
+        if isinstance(ev, ImuSample):
+            est.on_imu(ev)
+        elif isinstance(ev, LandmarkFrame):
+            est.on_frame(ev)
+    assert np.linalg.norm(est.state.b_g - np.array(BIG_BIAS.gyro_bias)) < 0.03
+    # the vertical accelerometer bias is observable at once (it is not confused with tilt)
+    d_body = est.state.R.T @ DEFAULT.gravity.d
+    true_b_a = np.array(BIG_BIAS.accel_bias)
+    assert abs(d_body @ (est.state.b_a - true_b_a)) < 0.05
+
+
+def test_reobserved_landmarks_anchor_the_estimate() -> None:
+    """Flying the same figure eight for 2 minutes: the aligned error does not grow."""
+    sim = simulate(Figure8Scenario(duration=120.0, seed=4))
+    run = replay(sim.events(), sim.true_map, DEFAULT, InitialEstimate())
+    assert run.scores().finite
+    early = _aligned_rms(run, (run.t >= 10.0) & (run.t < 40.0))
+    late = _aligned_rms(run, run.t >= 80.0)
+    assert late < 1.5 * early + 0.02
+
+
+def _aligned_rms(run: Replay, sel: np.ndarray) -> float:
+    """4-DoF aligned position RMS over a slice of a replay."""
+    est, ref = run.estimate_x[sel], run.truth_x[sel]
+    tf = align_4dof(est, ref, DEFAULT.gravity)
+    return float(np.sqrt(np.mean(np.sum((ref - tf.points(est)) ** 2, axis=1))))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_never_nan_from_random_bad_starts(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    sim = simulate(Figure8Scenario(duration=20.0, seed=seed))
+    R = so3.exp(rng.uniform(-np.pi, np.pi, 3))
+    init = InitialEstimate(tuple(tuple(r) for r in R), (3.0, -2.0, 1.0), (5.0, 5.0, -5.0))
+    run = replay(sim.events(), sim.true_map, DEFAULT, init)
+    assert np.all(np.isfinite(run.estimate_x))
+    assert np.all(np.isfinite(run.tilt))
