@@ -273,8 +273,8 @@ def _page(run: RunData, ev: Evaluation, figures: list[RenderedFigure]) -> str:
         ]
     if run.errors is None:
         body += [
-            "<p>No <code>/lislam/errors</code> topic: the log has no ground truth "
-            "(pose and velocity), so there are no base-space errors.</p>"
+            "<p>No <code>/lislam/errors</code> topic (it needs ground-truth pose and "
+            "velocity), so there are no base-space errors.</p>"
         ]
     if ev.notes:
         body += ["<h2>Notes</h2>", "<ul>", *(f"<li>{_e(n)}</li>" for n in ev.notes), "</ul>"]
