@@ -32,6 +32,7 @@ from .errors import ConfigError, LislamError, LogError, ObserverError, OutputErr
 from .euroc import EurocScenario, load_euroc
 from .export import export_tum
 from .formats import FORMATS
+from .inspection import format_inspection, inspect_log
 from .metrics import EvaluationSettings
 from .pipeline import RunResult, run_log
 from .report import make_report
@@ -189,6 +190,21 @@ def run(
         with _progress("lislam run") as progress:
             result = run_log(log, output, cfg, force=force, progress=progress)
     _summary(result)
+
+
+@app.command()
+def inspect(
+    log: Annotated[Path, typer.Argument(help="Input log (.mcap, .bag or a ROS 2 bag).")],
+    config: Annotated[
+        Path | None, typer.Option("-c", "--config", help="YAML configuration file.")
+    ] = None,
+) -> None:
+    """Topics, rates, frames, and which topics lislam run would use and why."""
+    with _errors():
+        cfg = load_config(config)
+        lines = format_inspection(inspect_log(log, cfg))
+    for line in lines:
+        typer.echo(line)
 
 
 _OUTPUT_HELP = "Output log [default: <scenario>.mcap, .bag, or a bag directory]."

@@ -64,6 +64,8 @@ class Log(Protocol):
 
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]: ...
 
+    def log_times(self, topics: Collection[str]) -> Iterator[tuple[str, int]]: ...
+
     def close(self) -> None: ...
 
     def __enter__(self) -> Self: ...
@@ -179,6 +181,14 @@ class LogReader:
 
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         """The messages of ``topics`` in log-time order; unknown topics raise LogError."""
+        return self._iterate(self._connections(topics))
+
+    def log_times(self, topics: Collection[str]) -> Iterator[tuple[str, int]]:
+        """``(topic, log time)`` of every message of ``topics``, without decoding them."""
+        for connection, log_time, _ in self._raw(self._connections(topics)):
+            yield connection.topic, log_time
+
+    def _connections(self, topics: Collection[str]) -> list[Any]:
         if not self._open:
             msg = f"{self._path}: log is closed"
             raise LogError(msg)
@@ -186,21 +196,24 @@ class LogReader:
         if missing := sorted(wanted - self._topics.keys()):
             msg = f"{self._path}: no topic {', '.join(missing)} in the log"
             raise LogError(msg)
-        connections = [c for c in self._reader.connections if c.topic in wanted]
-        return self._iterate(connections)
+        return [c for c in self._reader.connections if c.topic in wanted]
 
-    def _iterate(self, connections: list[Any]) -> Iterator[RawMessage]:
+    def _raw(self, connections: list[Any]) -> Iterator[tuple[Any, int, bytes]]:
         if not connections:  # rosbags reads every topic when given none
             return
         source = self._reader.messages(connections=connections)
         while True:
             try:
-                connection, log_time, raw = next(source)
+                item = next(source)
             except StopIteration:
                 return
             except Exception as err:
                 msg = f"{self._what}: {_describe(err)}"
                 raise LogError(msg) from err
+            yield item
+
+    def _iterate(self, connections: list[Any]) -> Iterator[RawMessage]:
+        for connection, log_time, raw in self._raw(connections):
             try:
                 decoded = self._reader.deserialize(raw, connection.msgtype)
             except Exception as err:

@@ -118,24 +118,36 @@ class McapReader:
 
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         """The messages of ``topics`` in log-time order; unknown topics raise LogError."""
+        return self._iterate(self._wanted(topics))
+
+    def log_times(self, topics: Collection[str]) -> Iterator[tuple[str, int]]:
+        """``(topic, log time)`` of every message of ``topics``, without decoding them."""
+        for _, channel, message in self._raw(self._wanted(topics)):
+            yield channel.topic, int(message.log_time)
+
+    def _wanted(self, topics: Collection[str]) -> set[str]:
         if self._file is None:
             raise LogError(f"{self._path}: log is closed")
         wanted = set(topics)
         if missing := sorted(wanted - self._topics.keys()):
             raise LogError(f"{self._path}: no topic {', '.join(missing)} in the log")
-        return self._iterate(wanted)
+        return wanted
 
-    def _iterate(self, wanted: set[str]) -> Iterator[RawMessage]:
+    def _raw(self, wanted: set[str]) -> Iterator[tuple[Any, Any, Any]]:
         if not wanted:
             return
         source = self._reader.iter_messages(topics=sorted(wanted), log_time_order=True)
         while True:
             try:
-                schema, channel, message = next(source)
+                item = next(source)
             except StopIteration:
                 return
             except Exception as err:
                 raise LogError(f"{self._what}: {describe_error(err)}") from err
+            yield item
+
+    def _iterate(self, wanted: set[str]) -> Iterator[RawMessage]:
+        for schema, channel, message in self._raw(wanted):
             msgtype = schemas.normalize_msgtype(schema.name) if schema is not None else ""
             where = f"{self._path}: topic {channel.topic} at {format_stamp(message.log_time)}"
             try:

@@ -106,16 +106,19 @@ class Resolution:
 
     def topics(self, path: Path) -> ResolvedTopics:
         """The resolved topics; the first error (or a missing IMU/landmark topic) raises."""
+        imu, lms = self.choices["imu"], self.choices["landmarks"]
+        if imu.error is not None and lms.error is not None:  # say both in one line
+            raise LogError(f"{path}: {imu.error}; {lms.error}")
         for role in ROLES:
             c = self.choices[role]
             if c.error is not None:
                 raise LogError(f"{path}: {c.error}")
-        imu, lms = self.choices["imu"].topic, self.choices["landmarks"].topic
-        if imu is None or lms is None:  # pragma: no cover - an error was recorded
+        imu_topic, lms_topic = imu.topic, lms.topic
+        if imu_topic is None or lms_topic is None:  # pragma: no cover - an error was recorded
             raise LogError(f"{path}: no IMU or landmark topic")
         return ResolvedTopics(
-            imu,
-            lms,
+            imu_topic,
+            lms_topic,
             self.choices["ground_truth_pose"].topic,
             self.choices["ground_truth_velocity"].topic,
             self.choices["ground_truth_map"].topic,

@@ -8,11 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from realdata import need
+from typer.testing import CliRunner
 
 from lislam_cli import so3
+from lislam_cli.cli import app
 from lislam_cli.errors import ConfigError, LogError
 from lislam_cli.euroc import EurocScenario, load_camera, load_euroc
 from lislam_cli.events import GroundTruthPose, GroundTruthVelocity, ImuSample, LandmarkFrame
+from lislam_cli.logread import open_log
 from lislam_cli.simulate import FORWARD_CAMERA, Figure8Scenario, figure8_truth
 
 T0 = 1_403_715_523_912_140_000  # EuRoC-like epoch stamps [ns]
@@ -208,3 +211,70 @@ def test_real_v1_02_medium() -> None:
     assert len({int(i) for f in frames for i in f.ids}) >= 25
     # EuRoC's camera looks along the IMU's z axis, as T_BS says
     assert sim.camera.transform.rotation[2, 2] > 0.99
+
+
+# -- the command line -------------------------------------------------------------------------
+
+
+def test_simulate_euroc_and_run(tmp_path: Path) -> None:
+    d = write_sequence(tmp_path)
+    log = tmp_path / "semi.bag"
+    args = ["--imu", str(d / "imu0.csv"), "--groundtruth", str(d / "groundtruth.csv")]
+    args += ["--camera", str(d / "cam0_sensor.yaml"), "-o", str(log), "--format", "ros1"]
+    res = CliRunner().invoke(app, ["simulate", "euroc", *args, "--detections", "apriltag"])
+    assert res.exit_code == 0, res.output
+    assert res.output == f"wrote {log} (3102 messages)\n"  # 1000 IMU, 2 x 1000 GT, 100, map, tf
+    with open_log(log) as reader:
+        topics = reader.topics()
+        (tf,) = [r.msg for r in reader.messages(["/tf_static"])]
+    assert topics["/tag_detections"].msgtype == "apriltag_ros/msg/AprilTagDetectionArray"
+    assert (tf.transforms[0].header.frame_id, tf.transforms[0].child_frame_id) == ("imu0", "cam0")
+    res = CliRunner().invoke(app, ["run", str(log), "-o", str(tmp_path / "out.mcap")])
+    assert res.exit_code == 0, res.output
+    assert "RMS errors over 999 samples" in res.output  # the first GT is before the IMU
+    again = CliRunner().invoke(app, ["simulate", "euroc", *args])
+    assert again.exit_code == 4
+    assert "exists" in again.output
+
+
+def test_simulate_euroc_errors(tmp_path: Path) -> None:
+    d = write_sequence(tmp_path)
+    base = ["simulate", "euroc", "--imu", str(d / "nope.csv"), "--groundtruth"]
+    res = CliRunner().invoke(
+        app, [*base, str(d / "groundtruth.csv"), "-o", str(tmp_path / "x.mcap")]
+    )
+    assert res.exit_code == 3
+    assert res.output.count("\n") == 1
+    assert "nope.csv: cannot read EuRoC IMU data" in res.output
+    res = CliRunner().invoke(
+        app,
+        ["simulate", "euroc", "--imu", str(d / "imu0.csv"), "--groundtruth",
+         str(d / "groundtruth.csv"), "--fov", "200", "-o", str(tmp_path / "x.mcap")],
+    )  # fmt: skip
+    assert res.exit_code == 2
+    assert "euroc fov must be in (0, 180)" in res.output
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_real_v1_02_medium_log(tmp_path: Path) -> None:
+    """The semi-real log of the real sequence: sizes and rates (the run is issue 4's)."""
+    d = need("euroc_v1_02_medium")
+    log = tmp_path / "v1_02.mcap"
+    args = ["--imu", str(d / "imu0.csv"), "--groundtruth", str(d / "groundtruth.csv")]
+    res = CliRunner().invoke(
+        app, ["simulate", "euroc", *args, "--camera", str(d / "cam0_sensor.yaml"), "-o", str(log)]
+    )
+    assert res.exit_code == 0, res.output
+    with open_log(log) as reader:
+        topics = reader.topics()
+        span = (reader.end_ns - reader.start_ns) * 1e-9
+    assert {t: i.count for t, i in topics.items()} == {
+        "/groundtruth/landmarks": 1,
+        "/groundtruth/pose": 7799,
+        "/groundtruth/velocity": 7799,
+        "/imu": 7799,
+        "/landmarks": 780,
+        "/tf_static": 1,
+    }
+    assert 38.9 < span < 39.1
+    assert log.stat().st_size < 3 * 2**20
