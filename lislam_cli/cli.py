@@ -174,7 +174,7 @@ def _summary(result: RunResult) -> None:
 
 @app.command()
 def run(
-    log: Annotated[Path, typer.Argument(help="Input log (.mcap).")],
+    log: Annotated[Path, typer.Argument(help="Input log: .mcap, .bag or a ROS 2 bag directory.")],
     output: Annotated[
         Path | None,
         typer.Option("-o", "--output", help="Output MCAP [default: <stem>.lislam.mcap]."),

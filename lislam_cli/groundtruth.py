@@ -58,6 +58,7 @@ GROUND_TRUTH_POSE_TYPES = (
     schemas.TF_MESSAGE,
 )
 MAX_DIFFERENCE_GAP_NS = 500_000_000  # [ns] central differences across at most this
+MAX_PENDING_VELOCITIES = 4096  # velocities waiting for their pose (bounded memory)
 
 
 @dataclass(frozen=True)
@@ -149,6 +150,8 @@ class TruthAssembler:
 
     def add_velocity(self, v: GroundTruthVelocity) -> None:
         self._velocities[v.stamp_ns] = v.velocity
+        while len(self._velocities) > MAX_PENDING_VELOCITIES:  # no pose comes to take them
+            del self._velocities[next(iter(self._velocities))]
 
     def add_pose(self, pose: BodyPose) -> list[TruthState]:
         if self._window and pose.stamp_ns <= self._window[-1].pose.stamp_ns:

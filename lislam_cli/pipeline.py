@@ -249,7 +249,8 @@ class _Inputs:
                 out = [(stamp, _MAP, _Copy(raw.msgtype, raw.msg))]
                 out.append((stamp, _MAP, messages.landmark_map_from_msg(raw.msg)))
         elif role == "ground_truth_velocity":
-            self._truth_assembler().add_velocity(messages.velocity_from_msg(raw.msg))
+            if self.topics.ground_truth_pose is not None:  # a velocity alone is no truth
+                self._truth_assembler().add_velocity(messages.velocity_from_msg(raw.msg))
         else:
             gt = self.config.ground_truth
             for pose in body_poses_from_msg(raw.msgtype, raw.msg, gt.world_frame, gt.body_frame):

@@ -122,3 +122,25 @@ def test_real_apriltag_bag_has_no_3d_landmarks(tmp_path: Path) -> None:
     assert res.output.count("\n") == 1
     assert "no landmark topic in the log (/pg_16061245/tags" in res.output
     assert "pixel corners, no 3D pose" in res.output
+
+
+def test_commands_are_listed_and_documented() -> None:
+    root = Path(__file__).resolve().parent.parent
+    res = runner.invoke(app, ["--help"])
+    assert "│ inspect " in res.output
+    res = runner.invoke(app, ["simulate", "--help"])
+    assert "│ euroc " in res.output
+    readme = (root / "README.md").read_text(encoding="utf-8")
+    for text in ("lislam inspect LOG", "lislam simulate euroc --imu", "docs/inputs.md"):
+        assert text in readme
+    inputs = (root / "docs" / "inputs.md").read_text(encoding="utf-8")
+    for type_ in (
+        "fiducial_msgs/FiducialTransformArray",
+        "apriltag_ros/AprilTagDetectionArray",
+        "isaac_ros_apriltag_interfaces/AprilTagDetectionArray",
+        "vision_msgs/Detection3DArray",
+        "detections.time_offset",
+        "ground_truth.map_file",
+        "frames.transforms",
+    ):
+        assert type_ in inputs
