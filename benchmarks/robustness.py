@@ -4,8 +4,9 @@
 
 Rows: observer modes. Columns (after 10 s, RMS): tilt [deg], body velocity [m/s],
 relative landmarks [m], position after 4-DoF alignment [m], never-NaN, observer time per
-IMU sample; then the fraction of random initial attitudes whose tilt error falls (and
-stays) below 1 degree within 20 s on figure8 with noise and biases. Every number is
+IMU sample; then the fraction of random initial attitudes (uniform on SO(3)) whose tilt
+error falls below 1 degree within 20 s on figure8 with noise and biases: its RMS over a
+1 s window, and from then to the end of the 25 s log, below 1 degree. Every number is
 measured in this run; nothing is cached.
 """
 
@@ -88,7 +89,7 @@ def convergence_fraction(observer: object, attitudes: int, seed: int = 0) -> flo
         q = rng.normal(size=4)
         R = so3.from_quaternion_xyzw(q / np.linalg.norm(q))
         run = replay(events, sim.true_map, observer, _initial(R, np.zeros(3), np.zeros(3)))  # type: ignore[arg-type]
-        t = run.first_below(math.radians(1.0))
+        t = run.converged_at(math.radians(1.0))
         ok += int(t is not None and t <= 20.0)
     return ok / attitudes
 
@@ -131,12 +132,16 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--attitudes", type=int, default=200)
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--no-logs", action="store_true", help="only the convergence fractions")
     args = ap.parse_args()
     euroc = args.euroc if (args.euroc / "imu0.csv").is_file() else None
     if euroc is None:
         print(f"note: no EuRoC data at {args.euroc}; figure8 only", file=sys.stderr)
-    rows = score_logs(euroc, args.seeds)
+    rows = [] if args.no_logs else score_logs(euroc, args.seeds)
     fractions = {name: convergence_fraction(obs, args.attitudes) for name, obs in modes().items()}
+    if args.no_logs:
+        print(json.dumps(fractions))
+        return
     print(table(rows, fractions))
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "fractions": fractions}, indent=1))

@@ -55,14 +55,18 @@ class Replay:
     seconds_per_imu: float
     gravity: Gravity
 
-    def first_below(self, threshold: float) -> float | None:
-        """First time after which the tilt error stays below ``threshold`` [rad]."""
-        above = np.nonzero(~(self.tilt < threshold))[0]
-        if len(above) == 0:
-            return float(self.t[0])
-        if above[-1] == len(self.t) - 1:
-            return None
-        return float(self.t[above[-1] + 1])
+    def converged_at(self, threshold: float, window: float = 1.0) -> float | None:
+        """First ``t`` where the tilt RMS over ``[t, t + window]`` is below ``threshold``
+        [rad] and stays so: the RMS from ``t`` to the end is below it too (a noisy
+        estimate dips under a threshold long before it has converged)."""
+        tilt2 = self.tilt**2
+        for k in range(len(self.t)):
+            sel = (self.t >= self.t[k]) & (self.t < self.t[k] + window)
+            if np.sqrt(np.mean(tilt2[sel])) < threshold:
+                if np.sqrt(np.mean(tilt2[k:])) < threshold:
+                    return float(self.t[k])
+                return None
+        return None
 
     def scores(self, t_eval: float = 10.0) -> Scores:
         sel = self.t >= t_eval

@@ -83,3 +83,35 @@ def test_never_nan_from_random_bad_starts(seed: int) -> None:
     run = replay(sim.events(), sim.true_map, DEFAULT, init)
     assert np.all(np.isfinite(run.estimate_x))
     assert np.all(np.isfinite(run.tilt))
+
+
+def _synthetic(tilt: np.ndarray) -> Replay:
+    t = np.arange(len(tilt)) * 0.01
+    zeros = np.zeros(len(tilt))
+    return Replay(
+        t,
+        tilt,
+        zeros,
+        zeros,
+        zeros,
+        np.zeros((len(t), 3)),
+        np.zeros((len(t), 3)),
+        0.0,
+        DEFAULT.gravity,
+    )
+
+
+def test_converged_at_needs_the_error_to_stay_down() -> None:
+    thr = 0.01
+    decay = 0.5 * np.exp(-np.arange(2000) * 0.01)  # below 0.01 from t = 3.9 s on
+    t_conv = _synthetic(decay).converged_at(thr)
+    assert t_conv is not None
+    assert 3.0 < t_conv < 4.0
+    # a single noise dip below the threshold is not convergence
+    dip = np.full(2000, 0.05)
+    dip[500] = 0.0
+    assert _synthetic(dip).converged_at(thr) is None
+    # converging and then diverging again is not convergence either
+    back = decay.copy()
+    back[1500:] = 0.05
+    assert _synthetic(back).converged_at(thr) is None
