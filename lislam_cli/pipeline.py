@@ -298,7 +298,12 @@ class _Inputs:
                 self._check_body(pose)
             return self._assembler
         body = self._check_body(pose)
-        if body and self.imu_frame and body != self.imu_frame:
+        if body and not self.imu_frame:
+            raise LogError(
+                f"at {format_stamp(pose.stamp_ns)}: the ground truth is the pose of frame "
+                f"'{body}' but the IMU messages name no frame; set config frames.imu"
+            )
+        if body and body != self.imu_frame:
             T_BI = self.tree.lookup(body, self.imu_frame)
             if T_BI is None:
                 raise LogError(

@@ -293,6 +293,11 @@ def test_imu_without_frame_id(sim: Simulation, tmp_path: Path) -> None:
     cfg.write_text("frames: {imu: imu}\n")
     code, out = cli("run", str(log), "-o", str(tmp_path / "o.mcap"), "-c", str(cfg))
     assert code == 0, out
+    gt = write_log(tmp_path / "gt.mcap", sim, gt="odometry", imu_frame="")
+    code, out = cli("run", str(gt), "-o", str(tmp_path / "o2.mcap"))
+    assert code == 3
+    one_line(out, "the ground truth is the pose of frame 'marker' but the IMU messages name "
+             "no frame; set config frames.imu")  # fmt: skip
 
 
 def test_ground_truth_body_without_transform(sim: Simulation, tmp_path: Path) -> None:

@@ -122,6 +122,10 @@ def test_real_apriltag_bag_has_no_3d_landmarks(tmp_path: Path) -> None:
     assert res.output.count("\n") == 1
     assert "no landmark topic in the log (/pg_16061245/tags" in res.output
     assert "pixel corners, no 3D pose" in res.output
+    with open_log(bag) as log:  # every message decodes, with the bag's own definitions
+        tags = [r.msg for r in log.messages(["/pg_16061245/tags"])]
+    assert len(tags) == 269
+    assert sum(len(t.apriltags) for t in tags) > 0
 
 
 def test_commands_are_listed_and_documented() -> None:
