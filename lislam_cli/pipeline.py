@@ -41,6 +41,7 @@ from .evaluation import InstantErrors, TruthState, instant_errors
 from .events import ImuSample, LandmarkFrame, LandmarkMap
 from .frames import FrameTree, Transform, frame_to, normalize_frame, transforms_from_tf_msg
 from .groundtruth import BodyPose, TruthAssembler, body_poses_from_msg, load_map_file
+from .innovation import INNOVATION_TOPIC, innovation_msg
 from .logread import Log, RawMessage, open_log
 from .logwrite import McapLogWriter
 from .messages import format_stamp
@@ -398,13 +399,20 @@ class _Run:
         )
 
     def _frame(self, frame: LandmarkFrame) -> None:
-        if self.estimator.on_frame(frame) is None:
+        correction = self.estimator.on_frame(frame)
+        if correction is None:
             return
         state = self.estimator.state
         self.writer.write(
             LANDMARKS_TOPIC,
             schemas.LANDMARK_ARRAY,
             messages.landmarks_to_msg(state.stamp_ns, self.config.map_frame, state.ids, state.p),
+            state.stamp_ns,
+        )
+        self.writer.write(
+            INNOVATION_TOPIC,
+            schemas.INNOVATION,
+            innovation_msg(correction, self.config.map_frame),
             state.stamp_ns,
         )
 

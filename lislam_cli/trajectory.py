@@ -28,6 +28,7 @@ from .errors import LislamError, LogError
 from .gains import Gravity
 from .innovation import INNOVATION_TOPIC, innovation_from_msg
 from .logread import TopicInfo, find_topics, open_log
+from .pipeline import ERRORS_TOPIC, LANDMARKS_TOPIC, POSE_TOPIC, TRUTH_POSE_TOPIC
 
 __all__ = [
     "ERRORS_TOPIC",
@@ -48,9 +49,7 @@ __all__ = [
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-ESTIMATE_TOPIC = "/lislam/pose"
-LANDMARKS_TOPIC = "/lislam/landmarks"
-ERRORS_TOPIC = "/lislam/errors"
+ESTIMATE_TOPIC = POSE_TOPIC
 METADATA_NAME = "lislam"
 MAX_MAP_SNAPSHOTS = 1000  # estimated maps kept (evenly spaced, always the last)
 
@@ -482,7 +481,10 @@ def read_run(path: Path) -> RunData:
         info = _info(path, meta)
         if ESTIMATE_TOPIC not in topics or topics[ESTIMATE_TOPIC].count == 0:
             raise LogError(f"{path}: no {ESTIMATE_TOPIC} messages (not a lislam run output?)")
-        truth_topic = _single(path, topics, schemas.POSE_STAMPED, "ground-truth pose")
+        # the IMU truth the run compared against (any input type, composed to the IMU)
+        truth_topic: str | None = TRUTH_POSE_TOPIC
+        if TRUTH_POSE_TOPIC not in topics:
+            truth_topic = _single(path, topics, schemas.POSE_STAMPED, "ground-truth pose")
         map_topic = _single(path, topics, schemas.LANDMARK_ARRAY, "true landmark map")
         maps_count = topics[LANDMARKS_TOPIC].count if LANDMARKS_TOPIC in topics else 0
         c = _Collector(maps_count)

@@ -84,7 +84,7 @@ def test_log_strings_are_escaped(tmp_path: Path) -> None:
 
 def test_report_without_ground_truth(tmp_path: Path) -> None:
     result, ev = make_report(no_truth_output(), tmp_path / "nt")
-    assert result.figures == ("trajectory",)
+    assert result.figures == ("trajectory", "innovation")  # innovations need no truth
     page = (tmp_path / "nt" / "index.html").read_text()
     assert "no ground truth" in page
     assert "/lislam/innovation" in page

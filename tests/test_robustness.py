@@ -86,7 +86,8 @@ def test_never_nan_from_random_bad_starts(seed: int) -> None:
 
 
 def _synthetic(tilt: np.ndarray) -> Replay:
-    t = np.arange(len(tilt)) * 0.01
+    t = np.arange(len(tilt), dtype=np.float64) * 0.01
+    tilt = np.asarray(tilt, dtype=np.float64)
     zeros = np.zeros(len(tilt))
     return Replay(
         t,

@@ -33,7 +33,7 @@ def test_paper_output() -> None:
     assert len(run.info.input_sha256) == 64
     assert np.allclose(run.info.gravity.vector, [0.0, 0.0, 9.81])
     assert run.info.map_frame == "map"
-    assert run.truth_topic == "/groundtruth/pose"
+    assert run.truth_topic == "/lislam/groundtruth/pose"  # the IMU truth of the run
     assert len(run.estimate) == 5001
     assert run.truth is not None
     assert np.array_equal(run.truth.stamps_ns, run.estimate.stamps_ns)
@@ -51,7 +51,9 @@ def test_paper_output() -> None:
     assert len(maps.stamps_ns) <= MAX_MAP_SNAPSHOTS + 1
     assert maps.stamps_ns[-1] == run.estimate.stamps_ns[-1]
     assert maps.final().ids.tolist() == [1, 2, 3, 4, 5]
-    assert run.innovation is None
+    inn = run.innovation  # one frame per IMU sample in the paper's log, 5 landmarks each
+    assert inn is not None
+    assert len(inn.stamps_ns) == 5001
 
 
 def test_figure8_maps_grow_as_landmarks_are_seen() -> None:
