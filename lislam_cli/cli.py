@@ -61,6 +61,7 @@ EXIT_CODES = {
 }
 
 app = typer.Typer(
+    rich_markup_mode=None,  # help texts hold units like [s] and [rad/s], not markup
     name="lislam",
     help="Offline landmark-inertial SLAM: the synchronous observer on your logs.",
     no_args_is_help=True,
@@ -68,6 +69,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 simulate_app = typer.Typer(
+    rich_markup_mode=None,  # help texts hold units like [s] and [rad/s], not markup
     help="Write a simulated log of a scenario (MCAP, ROS 1 bag or ROS 2 bag).", no_args_is_help=True
 )
 app.add_typer(simulate_app, name="simulate")
@@ -190,6 +192,9 @@ def run(
         with _progress("lislam run") as progress:
             result = run_log(log, output, cfg, force=force, progress=progress)
     _summary(result)
+    if result.partial is not None:
+        typer.echo(f"lislam: partial result: {result.output_path} is marked partial", err=True)
+        raise typer.Exit(EXIT_PARTIAL)
 
 
 @app.command()

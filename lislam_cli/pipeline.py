@@ -383,30 +383,29 @@ class _Run:
         state = self.estimator.on_imu(sample)
         frame = self.config.map_frame
         child = self.imu_frame or "imu"
-        self.writer.write(
+        # pre-serialised CDR (cdr.py: the bytes of messages.*_msg, without the objects)
+        pose = cdr.pose_bytes(state.R, state.x)
+        stamp = state.stamp_ns
+        self.writer.write_raw(
             POSE_TOPIC,
             schemas.POSE_STAMPED,
-            messages.pose_stamped_msg(state.stamp_ns, frame, state.R, state.x),
-            state.stamp_ns,
+            cdr.pose_stamped(stamp, frame, state.R, state.x, pose),
+            stamp,
         )
-        self.writer.write(
-            ODOMETRY_TOPIC,
-            schemas.ODOMETRY,
-            messages.odometry_msg(
-                state.stamp_ns, frame, child, state.R, state.x, state.R.T @ state.v, sample.gyro
-            ),
-            state.stamp_ns,
+        odometry = cdr.odometry(
+            stamp, frame, child, state.R, state.x, state.R.T @ state.v, sample.gyro, pose
         )
+        self.writer.write_raw(ODOMETRY_TOPIC, schemas.ODOMETRY, odometry, stamp)
 
     def _frame(self, frame: LandmarkFrame) -> None:
         correction = self.estimator.on_frame(frame)
         if correction is None:
             return
         state = self.estimator.state
-        self.writer.write(
+        self.writer.write_raw(
             LANDMARKS_TOPIC,
             schemas.LANDMARK_ARRAY,
-            messages.landmarks_to_msg(state.stamp_ns, self.config.map_frame, state.ids, state.p),
+            cdr.landmark_array(state.stamp_ns, self.config.map_frame, state.ids, state.p),
             state.stamp_ns,
         )
         self.writer.write(
@@ -419,16 +418,16 @@ class _Run:
     def _truth(self, truth: TruthState) -> None:
         world = self.config.map_frame
         stamp = truth.stamp_ns
-        self.writer.write(
+        self.writer.write_raw(
             TRUTH_POSE_TOPIC,
             schemas.POSE_STAMPED,
-            messages.pose_stamped_msg(stamp, world, truth.R, truth.x),
+            cdr.pose_stamped(stamp, world, truth.R, truth.x),
             stamp,
         )
-        self.writer.write(
+        self.writer.write_raw(
             TRUTH_VELOCITY_TOPIC,
             schemas.VECTOR3_STAMPED,
-            messages.vector3_stamped_msg(stamp, world, truth.v),
+            cdr.vector3_stamped(stamp, world, truth.v),
             stamp,
         )
         if not self.estimator.started or stamp < self.estimator.state.stamp_ns:
@@ -443,10 +442,10 @@ class _Run:
         self.err_sq[2] += float(e.landmark_errors @ e.landmark_errors)
         self.err_lm_count += len(e.landmark_errors)
         self.last_errors = e
-        self.writer.write(
+        self.writer.write_raw(
             ERRORS_TOPIC,
             schemas.OBSERVER_ERRORS,
-            messages.errors_msg(
+            cdr.observer_errors(
                 e.stamp_ns,
                 self.config.map_frame,
                 reduced_attitude_error=e.reduced_attitude,

@@ -41,10 +41,10 @@ def test_help_lists_every_command_with_one_line() -> None:
     res = runner.invoke(app, ["--help"])
     assert res.exit_code == 0
     for command in ("run", "simulate"):
-        assert re.search(rf"│ {command}\s+\S", res.output), res.output
+        assert re.search(rf"^  {command}\s+\S", res.output, re.MULTILINE), res.output
     res = runner.invoke(app, ["simulate", "--help"])
     for command in ("paper", "figure8"):
-        assert re.search(rf"│ {command}\s+\S", res.output), res.output
+        assert re.search(rf"^  {command}\s+\S", res.output, re.MULTILINE), res.output
 
 
 def test_readme_documents_every_command() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -131,9 +132,9 @@ def test_real_apriltag_bag_has_no_3d_landmarks(tmp_path: Path) -> None:
 def test_commands_are_listed_and_documented() -> None:
     root = Path(__file__).resolve().parent.parent
     res = runner.invoke(app, ["--help"])
-    assert "│ inspect " in res.output
+    assert re.search(r"^  inspect\s+\S", res.output, re.MULTILINE)
     res = runner.invoke(app, ["simulate", "--help"])
-    assert "│ euroc " in res.output
+    assert re.search(r"^  euroc\s+\S", res.output, re.MULTILINE)
     readme = (root / "README.md").read_text(encoding="utf-8")
     for text in ("lislam inspect LOG", "lislam simulate euroc --imu", "docs/inputs.md"):
         assert text in readme

@@ -1,0 +1,230 @@
+"""A batched observer core: the IMU propagation between two frames in one call.
+
+:func:`observer.propagate` advances the estimate over one IMU interval. Between two
+landmark frames the estimate is propagated over every sample in turn, and that chain
+depends only on the samples: :func:`propagate_batch` computes it for a whole block of
+samples at once and returns the estimate at every stamp.
+
+Two backends give the same result to rounding (tests check 1e-12 against the
+reference :func:`observer.propagate`):
+
+* ``numpy``: Rodrigues' formula and the integrals ``Gamma1``, ``Gamma2`` of every
+  interval vectorised over the block, then the sequential prefix (``R_{k+1} = R_k E_k``,
+  ``v``, ``x``) as a loop of small products;
+* ``numba``: the same formulas, compiled (used when numba imports; ``backend="auto"``).
+
+The formulas are exactly those of ``observer.propagate`` (``docs/observer.md``, section 2):
+``R+ = R exp(phi)``, ``v+ = v + R Gamma1(phi) a h + g h``,
+``x+ = x + v h + R Gamma2(phi) a h^2 + g h^2 / 2``, ``phi = (gyro - b_g) h``,
+``a = accel - b_a``, with the same Taylor branches for small ``|phi|``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ObserverError
+
+__all__ = ["HAVE_NUMBA", "backends", "propagate_batch", "so3_batch"]
+
+Array = NDArray[np.float64]
+
+_SMALL = 1e-4  # as so3._SMALL
+
+try:  # pragma: no cover - depends on the environment
+    import numba as _numba
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover
+    HAVE_NUMBA = False
+
+_compiled: dict[str, Callable[..., None]] = {}  # compiled kernels, by name
+
+
+def backends() -> tuple[str, ...]:
+    """The backends available here (``numpy`` always)."""
+    return ("numpy", "numba") if HAVE_NUMBA else ("numpy",)
+
+
+def so3_batch(phi: Array) -> tuple[Array, Array, Array]:
+    """``exp(phi)``, ``Gamma1(phi)``, ``Gamma2(phi)`` for every row of ``phi`` (k, 3).
+
+    Vectorised forms of ``so3.exp``, ``so3.gamma1`` and ``so3.gamma2`` with the same
+    branches: ``I + a K + b K^2`` with the coefficients of each function.
+    """
+    phi = np.asarray(phi, dtype=np.float64).reshape(-1, 3)
+    k = len(phi)
+    theta2 = np.einsum("ij,ij->i", phi, phi)
+    small = theta2 < _SMALL**2
+    safe2 = np.where(small, 1.0, theta2)
+    theta = np.sqrt(safe2)
+    sin, cos = np.sin(theta), np.cos(theta)
+    a_exp = np.where(small, 1.0 - theta2 / 6.0, sin / theta)
+    b_exp = np.where(small, 0.5 - theta2 / 24.0, (1.0 - cos) / safe2)
+    b_g1 = np.where(small, 0.5, (1.0 - cos) / safe2)
+    c_g1 = np.where(small, 1.0 / 6.0, (theta - sin) / (safe2 * theta))
+    c_g2 = np.where(small, 1.0 / 6.0, (theta - sin) / (safe2 * theta))
+    d_g2 = np.where(small, 1.0 / 24.0, (0.5 * safe2 + cos - 1.0) / (safe2 * safe2))
+    K = np.zeros((k, 3, 3))
+    K[:, 0, 1], K[:, 0, 2] = -phi[:, 2], phi[:, 1]
+    K[:, 1, 0], K[:, 1, 2] = phi[:, 2], -phi[:, 0]
+    K[:, 2, 0], K[:, 2, 1] = -phi[:, 1], phi[:, 0]
+    K2 = K @ K
+    eye = np.eye(3)
+    E = eye + a_exp[:, None, None] * K + b_exp[:, None, None] * K2
+    G1 = eye + b_g1[:, None, None] * K + c_g1[:, None, None] * K2
+    G2 = 0.5 * eye + c_g2[:, None, None] * K + d_g2[:, None, None] * K2
+    return E, G1, G2
+
+
+def _numpy_propagate(
+    R: Array, v: Array, x: Array, phi: Array, a: Array, h: Array, g: Array
+) -> tuple[Array, Array, Array]:
+    E, G1, G2 = so3_batch(phi)
+    dv = np.einsum("kij,kj->ki", G1, a)  # Gamma1 a (body frame)
+    dx = np.einsum("kij,kj->ki", G2, a)  # Gamma2 a
+    k = len(h)
+    Rs = np.empty((k, 3, 3))
+    vs = np.empty((k, 3))
+    xs = np.empty((k, 3))
+    for j in range(k):
+        hj = h[j]
+        x = x + v * hj + (R @ dx[j]) * (hj * hj) + g * (0.5 * hj * hj)
+        v = v + (R @ dv[j]) * hj + g * hj
+        R = R @ E[j]
+        Rs[j], vs[j], xs[j] = R, v, x
+    return Rs, vs, xs
+
+
+def _numba_source() -> Callable[..., None]:  # pragma: no cover - compiled
+    def kernel(
+        R0: Array,
+        v0: Array,
+        x0: Array,
+        phi: Array,
+        a: Array,
+        h: Array,
+        g: Array,
+        Rs: Array,
+        vs: Array,
+        xs: Array,
+    ) -> None:
+        R = R0.copy()
+        v = v0.copy()
+        x = x0.copy()
+        K = np.zeros((3, 3))
+        K2 = np.zeros((3, 3))
+        Rn = np.zeros((3, 3))
+        dv = np.zeros(3)
+        dx = np.zeros(3)
+        for j in range(h.shape[0]):
+            p0, p1, p2 = phi[j, 0], phi[j, 1], phi[j, 2]
+            theta2 = p0 * p0 + p1 * p1 + p2 * p2
+            if theta2 < _SMALL * _SMALL:
+                ae, be = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
+                b1, c1 = 0.5, 1.0 / 6.0
+                c2, d2 = 1.0 / 6.0, 1.0 / 24.0
+            else:
+                th = np.sqrt(theta2)
+                s, c = np.sin(th), np.cos(th)
+                ae, be = s / th, (1.0 - c) / theta2
+                b1, c1 = (1.0 - c) / theta2, (th - s) / (theta2 * th)
+                c2, d2 = (th - s) / (theta2 * th), (0.5 * theta2 + c - 1.0) / (theta2 * theta2)
+            K[0, 1], K[0, 2] = -p2, p1
+            K[1, 0], K[1, 2] = p2, -p0
+            K[2, 0], K[2, 1] = -p1, p0
+            for r in range(3):
+                for q in range(3):
+                    K2[r, q] = K[r, 0] * K[0, q] + K[r, 1] * K[1, q] + K[r, 2] * K[2, q]
+            hj = h[j]
+            for r in range(3):
+                s1 = 0.0
+                s2 = 0.0
+                for q in range(3):
+                    eye = 1.0 if r == q else 0.0
+                    s1 += (eye + b1 * K[r, q] + c1 * K2[r, q]) * a[j, q]
+                    s2 += (0.5 * eye + c2 * K[r, q] + d2 * K2[r, q]) * a[j, q]
+                dv[r] = s1
+                dx[r] = s2
+            for r in range(3):
+                Rdx = R[r, 0] * dx[0] + R[r, 1] * dx[1] + R[r, 2] * dx[2]
+                x[r] = x[r] + v[r] * hj + Rdx * (hj * hj) + g[r] * (0.5 * hj * hj)
+            for r in range(3):
+                Rdv = R[r, 0] * dv[0] + R[r, 1] * dv[1] + R[r, 2] * dv[2]
+                v[r] = v[r] + Rdv * hj + g[r] * hj
+            for r in range(3):
+                for q in range(3):
+                    acc = 0.0
+                    for m in range(3):
+                        e_mq = (1.0 if m == q else 0.0) + ae * K[m, q] + be * K2[m, q]
+                        acc += R[r, m] * e_mq
+                    Rn[r, q] = acc
+            for r in range(3):
+                for q in range(3):
+                    R[r, q] = Rn[r, q]
+            for r in range(3):
+                vs[j, r] = v[r]
+                xs[j, r] = x[r]
+                for q in range(3):
+                    Rs[j, r, q] = R[r, q]
+
+    return kernel
+
+
+def _kernel() -> Callable[..., None]:
+    kernel = _compiled.get("propagate")
+    if kernel is None:
+        if not HAVE_NUMBA:
+            raise ObserverError("the numba backend needs numba (pip install numba)")
+        kernel = _compiled["propagate"] = _numba.njit(cache=True)(_numba_source())
+    return kernel
+
+
+def propagate_batch(
+    R: Array,
+    v: Array,
+    x: Array,
+    stamps_ns: NDArray[np.int64],
+    start_ns: int,
+    gyro: Array,
+    accel: Array,
+    gravity_vector: Array,
+    b_g: Array | None = None,
+    b_a: Array | None = None,
+    *,
+    backend: str = "auto",
+) -> tuple[Array, Array, Array]:
+    """The estimate at every stamp of a block of IMU samples.
+
+    Sample ``k`` (``gyro[k]``, ``accel[k]``) is held from ``stamps_ns[k-1]`` (``start_ns``
+    for ``k = 0``) to ``stamps_ns[k]``: the call equals ``observer.propagate`` applied in
+    turn with input ``k`` to stamp ``k`` (for the pipeline's zero-order hold, pass the
+    inputs shifted by one: the previous sample's). Returns ``R`` (k, 3, 3), ``v`` and
+    ``x`` (k, 3). Stamps must not decrease.
+    """
+    stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+    prev = np.concatenate([np.array([start_ns], dtype=np.int64), stamps[:-1]])
+    steps = stamps - prev
+    if len(steps) and int(steps.min()) < 0:
+        raise ObserverError("cannot propagate backwards: stamps decrease")
+    h = steps.astype(np.float64) * 1e-9
+    zero = np.zeros(3)
+    omega = np.asarray(gyro, dtype=np.float64).reshape(-1, 3) - (zero if b_g is None else b_g)
+    a = np.asarray(accel, dtype=np.float64).reshape(-1, 3) - (zero if b_a is None else b_a)
+    phi = omega * h[:, None]
+    g = np.asarray(gravity_vector, dtype=np.float64)
+    R0 = np.ascontiguousarray(R, dtype=np.float64)
+    v0 = np.ascontiguousarray(v, dtype=np.float64)
+    x0 = np.ascontiguousarray(x, dtype=np.float64)
+    chosen = ("numba" if HAVE_NUMBA else "numpy") if backend == "auto" else backend
+    if chosen == "numpy":
+        return _numpy_propagate(R0, v0, x0, phi, a, h, g)
+    if chosen != "numba":
+        raise ObserverError(f"unknown backend {backend!r} (auto, numpy or numba)")
+    k = len(h)
+    Rs, vs, xs = np.empty((k, 3, 3)), np.empty((k, 3)), np.empty((k, 3))
+    _kernel()(R0, v0, x0, np.ascontiguousarray(phi), np.ascontiguousarray(a), h, g, Rs, vs, xs)
+    return Rs, vs, xs

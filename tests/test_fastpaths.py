@@ -1,0 +1,108 @@
+"""Issue 6: the fast paths give the reference results (CDR bytes, observer to 1e-12)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import pytest
+
+from lislam_cli import cdr, fastcore, messages, observer, schemas, so3
+from lislam_cli.events import ImuSample
+from lislam_cli.gains import ROS_GRAVITY
+
+
+def _rotation(rng: np.random.Generator) -> np.ndarray:
+    return so3.exp(rng.normal(size=3) * 2.0)
+
+
+def _ser(msg: object, typename: str) -> bytes:
+    return bytes(schemas.typestore().serialize_cdr(msg, typename))
+
+
+@pytest.mark.parametrize("frame", ["", "map", "abc", "world_frame_x"])
+def test_cdr_matches_rosbags(frame: str) -> None:
+    rng = np.random.default_rng(len(frame))
+    for _ in range(20):
+        stamp = int(rng.integers(0, 2**60))
+        R, x, v, w = _rotation(rng), rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        assert cdr.pose_stamped(stamp, frame, R, x) == _ser(
+            messages.pose_stamped_msg(stamp, frame, R, x), schemas.POSE_STAMPED
+        )
+        assert cdr.vector3_stamped(stamp, frame, v) == _ser(
+            messages.vector3_stamped_msg(stamp, frame, v), schemas.VECTOR3_STAMPED
+        )
+        for child in ("", "imu", "body_fr"):
+            assert cdr.odometry(stamp, frame, child, R, x, v, w) == _ser(
+                messages.odometry_msg(stamp, frame, child, R, x, v, w), schemas.ODOMETRY
+            )
+        for m in (0, 1, 5):
+            ids = rng.integers(-(2**40), 2**40, size=m)
+            p = rng.normal(size=(m, 3))
+            assert cdr.landmark_array(stamp, frame, ids, p) == _ser(
+                messages.landmarks_to_msg(stamp, frame, ids, p), schemas.LANDMARK_ARRAY
+            )
+            errs = rng.random(m)
+            kw: dict[str, Any] = {
+                "reduced_attitude_error": rng.random(),
+                "body_velocity_error": rng.random(),
+                "landmark_ids": ids,
+                "landmark_errors": errs,
+                "max_landmark_error": rng.random(),
+                "lyapunov": rng.random(),
+                "roll_error": rng.random(),
+                "pitch_error": rng.random(),
+                "yaw_error": rng.random(),
+                "position_error": rng.normal(size=3),
+            }
+            assert cdr.observer_errors(stamp, frame, **kw) == _ser(
+                messages.errors_msg(stamp, frame, **kw), schemas.OBSERVER_ERRORS
+            )
+
+
+@pytest.mark.parametrize("frame", ["", "imu", "imu_link"])
+def test_decode_imu(frame: str) -> None:
+    rng = np.random.default_rng(3)
+    sample = ImuSample(123_456_789_012, rng.normal(size=3), rng.normal(size=3), frame)
+    data = _ser(messages.imu_to_msg(sample), schemas.IMU)
+    stamp, frame_id, gyro, accel = cdr.decode_imu(data)
+    assert (stamp, frame_id) == (sample.stamp_ns, frame)
+    np.testing.assert_array_equal(gyro, sample.gyro)
+    np.testing.assert_array_equal(accel, sample.accel)
+    with pytest.raises(ValueError, match="bytes"):
+        cdr.decode_imu(data + b"\x00" * 8)
+    with pytest.raises(ValueError, match="CDR"):
+        cdr.decode_imu(b"\x00")
+
+
+@pytest.mark.parametrize("backend", fastcore.backends())
+def test_propagate_batch_matches_reference(backend: str) -> None:
+    rng = np.random.default_rng(7)
+    k = 500
+    gyro = rng.normal(size=(k, 3)) * 2.0
+    gyro[:50] *= 1e-7  # the small-angle branches
+    accel = rng.normal(size=(k, 3)) * 5.0
+    stamps = 10**9 + np.cumsum(rng.integers(0, 20_000_000, size=k))
+    start = observer.initial_state(10**9, _rotation(rng), rng.normal(size=3), rng.normal(size=3))
+    start = replace(start, b_g=rng.normal(size=3) * 0.01, b_a=rng.normal(size=3) * 0.1)
+    Rs, vs, xs = fastcore.propagate_batch(
+        start.R, start.v, start.x, stamps, start.stamp_ns, gyro, accel,
+        ROS_GRAVITY.vector, start.b_g, start.b_a, backend=backend,
+    )  # fmt: skip
+    state = start
+    for j in range(k):
+        state = observer.propagate(state, gyro[j], accel[j], int(stamps[j]), ROS_GRAVITY)
+        np.testing.assert_allclose(Rs[j], state.R, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(vs[j], state.v, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(xs[j], state.x, rtol=0, atol=1e-12)
+
+
+def test_so3_batch_matches_so3() -> None:
+    rng = np.random.default_rng(11)
+    phi = np.concatenate([rng.normal(size=(50, 3)) * 3, rng.normal(size=(50, 3)) * 1e-6])
+    E, G1, G2 = fastcore.so3_batch(phi)
+    for j, p in enumerate(phi):
+        np.testing.assert_allclose(E[j], so3.exp(p), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(G1[j], so3.gamma1(p), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(G2[j], so3.gamma2(p), rtol=0, atol=1e-15)
