@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from . import __version__, detections, messages, schemas
+from . import __version__, cdr, detections, messages, schemas
 from .config import RunConfig
 from .errors import LislamError, LogError
 from .estimator import Estimator

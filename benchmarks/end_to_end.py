@@ -1,0 +1,125 @@
+"""Issue 6: ``lislam run`` end to end against the read floor, and its peak RSS.
+
+    python benchmarks/end_to_end.py [--durations 3600] [--workdir DIR] [--repeat 1]
+
+For each duration a figure-eight log is generated (``lislam simulate figure8 --duration
+D``: IMU 200 Hz, frames 20 Hz, ground truth; kept in ``--workdir`` for the next run).
+Then, each in its own fresh process, measured with ``os.wait4`` (CPU time user + sys,
+wall time, peak RSS):
+
+* floor: read and decode every message of the log with rosbags' ``AnyReader`` and do
+  nothing else;
+* run: ``lislam run LOG -o OUT --force`` (output writing included).
+
+The ratios run / floor are of the same run of this script; CPU time is the figure that
+matters on a shared machine (wall time is printed too).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+FLOOR = """
+import sys
+from pathlib import Path
+from rosbags.highlevel import AnyReader
+n = 0
+with AnyReader([Path(sys.argv[1])]) as reader:
+    for connection, _, raw in reader.messages():
+        reader.deserialize(raw, connection.msgtype)
+        n += 1
+print(n)
+"""
+CLI = "from lislam_cli.cli import main; main()"
+
+
+@dataclass(frozen=True)
+class Measure:
+    cpu: float  # [s] user + sys
+    wall: float  # [s]
+    rss_mb: float  # peak resident set [MB]
+    output: str
+
+
+def measure(args: list[str]) -> Measure:
+    """Run ``python args`` in a fresh process; its CPU time, wall time and peak RSS."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    start = time.perf_counter()
+    proc = subprocess.Popen(
+        [sys.executable, *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env
+    )
+    assert proc.stdout is not None
+    out = proc.stdout.read().decode()
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - start
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode != 0:
+        raise SystemExit(f"{args} failed ({proc.returncode}):\n{out}")
+    return Measure(usage.ru_utime + usage.ru_stime, wall, usage.ru_maxrss / 1024.0, out)
+
+
+def log_for(duration: float, workdir: Path) -> Path:
+    """The figure-eight log of ``duration`` seconds (generated once, then reused)."""
+    path = workdir / f"figure8-{duration:g}s.mcap"
+    if not path.exists():
+        m = measure(
+            ["-c", CLI, "simulate", "figure8", "--duration", f"{duration:g}", "-o", str(path)]
+        )
+        print(f"  generated {path.name} in {m.cpu:.1f} s CPU ({m.wall:.1f} s wall)", flush=True)
+    return path
+
+
+def bench(duration: float, workdir: Path, repeat: int) -> dict[str, Measure]:
+    log = log_for(duration, workdir)
+    out = workdir / f"figure8-{duration:g}s.lislam.mcap"
+    results: dict[str, Measure] = {}
+    for _ in range(repeat):  # best of `repeat`, floor and run alternated
+        for name, args in (
+            ("floor", ["-c", FLOOR, str(log)]),
+            ("run", ["-c", CLI, "run", str(log), "-o", str(out), "--force"]),
+        ):
+            m = measure(args)
+            if name not in results or m.cpu < results[name].cpu:
+                results[name] = m
+    return results
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--durations", type=float, nargs="+", default=[3600.0])
+    parser.add_argument("--workdir", type=Path, default=Path("/tmp/lislam-bench"))
+    parser.add_argument("--repeat", type=int, default=1)
+    a = parser.parse_args()
+    a.workdir.mkdir(parents=True, exist_ok=True)
+    print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores")
+    rows = []
+    for d in a.durations:
+        r = bench(d, a.workdir, a.repeat)
+        floor, run = r["floor"], r["run"]
+        rows.append((d, floor, run))
+        print(
+            f"{d:>7g} s log: floor {floor.cpu:8.1f} s CPU ({floor.wall:6.1f} wall, "
+            f"{floor.rss_mb:6.0f} MB) | run {run.cpu:8.1f} s CPU ({run.wall:6.1f} wall, "
+            f"{run.rss_mb:6.0f} MB) | run/floor {run.cpu / floor.cpu:5.2f}x CPU, "
+            f"{run.wall / floor.wall:5.2f}x wall (target <= 1.5x)",
+            flush=True,
+        )
+    if len(rows) > 1:
+        base = rows[0][2].rss_mb
+        for d, _, run in rows[1:]:
+            print(
+                f"peak RSS of run: {d:g} s log {run.rss_mb - base:+.0f} MB against the "
+                f"{rows[0][0]:g} s log (target within 50 MB)"
+            )
+
+
+if __name__ == "__main__":
+    main()
