@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from .errors import ObserverError
 
-__all__ = ["HAVE_NUMBA", "backends", "propagate_batch", "so3_batch"]
+__all__ = ["HAVE_NUMBA", "backends", "correct_rows", "propagate_batch", "so3_batch"]
 
 Array = NDArray[np.float64]
 
@@ -228,3 +228,103 @@ def propagate_batch(
     Rs, vs, xs = np.empty((k, 3, 3)), np.empty((k, 3)), np.empty((k, 3))
     _kernel()(R0, v0, x0, np.ascontiguousarray(phi), np.ascontiguousarray(a), h, g, Rs, vs, xs)
     return Rs, vs, xs
+
+
+def _correct_source() -> Callable[..., None]:  # pragma: no cover - compiled
+    def kernel(
+        R: Array,
+        v: Array,
+        x: Array,
+        p: Array,
+        rows: NDArray[np.intp],
+        y: Array,
+        h: float,
+        k: Array,
+        d: Array,
+        v_z: Array,
+        x_z: Array,
+    ) -> None:
+        k_R, k_v, k_x, k_p = k[0], k[1], k[2], k[3]
+        m = rows.shape[0]
+        r = np.empty((m, 3))
+        s = np.zeros(3)
+        for j in range(m):
+            i = rows[j]
+            for c in range(3):
+                Ry = R[c, 0] * y[j, 0] + R[c, 1] * y[j, 1] + R[c, 2] * y[j, 2]
+                r[j, c] = Ry - (p[i, c] - x[c])
+                s[c] += r[j, c]
+        om0 = k_R * (d[1] * s[2] - d[2] * s[1])
+        om1 = k_R * (d[2] * s[0] - d[0] * s[2])
+        om2 = k_R * (d[0] * s[1] - d[1] * s[0])
+        p0, p1, p2 = om0 * h, om1 * h, om2 * h
+        theta2 = p0 * p0 + p1 * p1 + p2 * p2
+        if theta2 < _SMALL * _SMALL:
+            ae, be = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
+            b1, c1 = 0.5, 1.0 / 6.0
+        else:
+            th = np.sqrt(theta2)
+            sn, cs = np.sin(th), np.cos(th)
+            ae, be = sn / th, (1.0 - cs) / theta2
+            b1, c1 = (1.0 - cs) / theta2, (th - sn) / (theta2 * th)
+        K = np.zeros((3, 3))
+        K[0, 1], K[0, 2] = -p2, p1
+        K[1, 0], K[1, 2] = p2, -p0
+        K[2, 0], K[2, 1] = -p1, p0
+        Q = np.empty((3, 3))
+        J = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                K2 = K[a, 0] * K[0, b] + K[a, 1] * K[1, b] + K[a, 2] * K[2, b]
+                eye = 1.0 if a == b else 0.0
+                Q[a, b] = eye + ae * K[a, b] + be * K2
+                J[a, b] = (eye + b1 * K[a, b] + c1 * K2) * h
+        Rn = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                Rn[a, b] = Q[a, 0] * R[0, b] + Q[a, 1] * R[1, b] + Q[a, 2] * R[2, b]
+        dv = v - v_z
+        dx = x - x_z
+        for a in range(3):
+            Js = J[a, 0] * s[0] + J[a, 1] * s[1] + J[a, 2] * s[2]
+            v[a] = v_z[a] + (Q[a, 0] * dv[0] + Q[a, 1] * dv[1] + Q[a, 2] * dv[2]) - k_v * Js
+            x[a] = x_z[a] + (Q[a, 0] * dx[0] + Q[a, 1] * dx[1] + Q[a, 2] * dx[2]) - k_x * Js
+        R[:, :] = Rn
+        q = np.empty(3)
+        for i in range(p.shape[0]):  # every landmark: the rigid rotation p <- Q p
+            for a in range(3):
+                q[a] = Q[a, 0] * p[i, 0] + Q[a, 1] * p[i, 1] + Q[a, 2] * p[i, 2]
+            p[i, 0], p[i, 1], p[i, 2] = q[0], q[1], q[2]
+        for j in range(m):  # and the seen ones their innovation, + J k_p r
+            i = rows[j]
+            for a in range(3):
+                p[i, a] += k_p * (J[a, 0] * r[j, 0] + J[a, 1] * r[j, 1] + J[a, 2] * r[j, 2])
+
+    return kernel
+
+
+def correct_rows(
+    R: Array,
+    v: Array,
+    x: Array,
+    p: Array,
+    rows: NDArray[np.intp],
+    y: Array,
+    h: float,
+    gains: tuple[float, float, float, float],
+    d: Array,
+    v_z: Array,
+    x_z: Array,
+) -> None:
+    """The correction of ``observer.correct`` in place, compiled (numba), for known
+    landmarks without bias estimation or gating (the paper's observer, ``docs/observer.md``
+    section 2): ``rows[j]`` is the row of ``p`` measured at ``y[j]`` (body frame),
+    ``gains`` the effective ``(k_R, k_v, k_x, k_p)`` of the frame
+    (``observer.effective_gains``), ``v_z, x_z`` those of ``observer.v_z_columns``.
+    """
+    kernel = _compiled.get("correct")
+    if kernel is None:
+        if not HAVE_NUMBA:
+            raise ObserverError("the compiled correction needs numba (pip install numba)")
+        kernel = _compiled["correct"] = _numba.njit(cache=True)(_correct_source())
+    kernel(R, v, x, p, rows, y, float(h), np.asarray(gains, dtype=np.float64), d, v_z, x_z)

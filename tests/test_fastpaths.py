@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from lislam_cli import cdr, fastcore, messages, observer, schemas, so3
+from lislam_cli.config import DEFAULT_GAINS
 from lislam_cli.events import ImuSample
 from lislam_cli.gains import ROS_GRAVITY
 
@@ -106,3 +107,26 @@ def test_so3_batch_matches_so3() -> None:
         np.testing.assert_allclose(E[j], so3.exp(p), rtol=0, atol=1e-15)
         np.testing.assert_allclose(G1[j], so3.gamma1(p), rtol=0, atol=1e-15)
         np.testing.assert_allclose(G2[j], so3.gamma2(p), rtol=0, atol=1e-15)
+
+
+@pytest.mark.skipif(not fastcore.HAVE_NUMBA, reason="numba not installed")
+@pytest.mark.parametrize("form", list(observer.ObserverForm))
+@pytest.mark.parametrize("n", [1, 5, 20, 100])
+def test_correct_rows_matches_reference(form: observer.ObserverForm, n: int) -> None:
+    rng = np.random.default_rng(n)
+    settings = observer.ObserverSettings(DEFAULT_GAINS, ROS_GRAVITY, form=form)
+    state = observer.initial_state(0, _rotation(rng), rng.normal(size=3), rng.normal(size=3))
+    state = replace(state, ids=np.arange(n + 3, dtype=np.int64), p=rng.normal(size=(n + 3, 3)) * 3)
+    state = replace(state, rejected=np.zeros(n + 3, dtype=np.int64))
+    for _ in range(30):  # each step from the reference's state: one step to 1e-12
+        R, v, x, p = state.R.copy(), state.v.copy(), state.x.copy(), state.p.copy()
+        ids = rng.choice(n + 3, size=n, replace=False).astype(np.int64)
+        y = rng.normal(size=(n, 3)) * 3
+        h = float(rng.uniform(0.001, 0.1))
+        state, _ = observer.correct(state, ids, y, h, settings)
+        g = observer.effective_gains(settings, n)
+        v_z, x_z = observer.v_z_columns(g, n, ROS_GRAVITY)
+        gains = (g.k_R, g.k_v, g.k_x, g.k_p)
+        fastcore.correct_rows(R, v, x, p, ids.astype(np.intp), y, h, gains, ROS_GRAVITY.d, v_z, x_z)
+        for fast, ref in ((R, state.R), (v, state.v), (x, state.x), (p, state.p)):
+            np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12)
