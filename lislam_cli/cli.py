@@ -7,6 +7,7 @@ unreadable or unsuitable log, 4 an output that cannot be written, 5 a partial re
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from collections.abc import Callable, Iterator
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Annotated, Any, NoReturn
 
 import typer
+import yaml
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -37,7 +39,7 @@ from .metrics import EvaluationSettings
 from .pipeline import RunResult, run_log
 from .report import make_report
 from .simlog import default_log_name, write_simulation
-from .simulate import Figure8Scenario, PaperScenario, simulate
+from .simulate import Figure8Scenario, PaperScenario, figure8_from_mapping, simulate
 from .trajectory import read_run
 
 __all__ = ["EXIT_CODES", "app", "main"]
@@ -245,6 +247,7 @@ def simulate_paper(
 
 @simulate_app.command("figure8")
 def simulate_figure8(
+    ctx: typer.Context,
     output: _OutputOption = None,
     fmt: _FormatOption = "mcap",
     detections: _DetectionsOption = "lislam",
@@ -264,24 +267,43 @@ def simulate_figure8(
     ] = (0.03, -0.02, 0.05),
     fov: Annotated[float, typer.Option(help="Camera field of view (full cone) [deg].")] = 100.0,
     max_range: Annotated[float, typer.Option(help="Camera range [m].")] = 8.0,
+    frame_jitter: Annotated[
+        float, typer.Option(help="Frame stamps shifted uniformly in +-jitter [s].")
+    ] = 0.0,
+    scenario_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--scenario",
+            help="YAML with any Figure8Scenario field (room, amplitude, camera_offset, ...); "
+            "options given on the command line win.",
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
 ) -> None:
     """A figure-eight flight in a room: field of view, noise, biases, 200/20 Hz."""
+    flags: dict[str, Any] = {
+        "duration": duration,
+        "seed": seed,
+        "n_landmarks": landmarks,
+        "imu_rate": imu_rate,
+        "frame_rate": frame_rate,
+        "gyro_noise": gyro_noise,
+        "accel_noise": accel_noise,
+        "landmark_noise": landmark_noise,
+        "gyro_bias": gyro_bias,
+        "accel_bias": accel_bias,
+        "fov": fov,
+        "max_range": max_range,
+        "frame_jitter": frame_jitter,
+    }
+    names = {"n_landmarks": "landmarks"}
     with _errors():
-        scenario = Figure8Scenario(
-            duration=duration,
-            seed=seed,
-            n_landmarks=landmarks,
-            imu_rate=imu_rate,
-            frame_rate=frame_rate,
-            gyro_noise=gyro_noise,
-            accel_noise=accel_noise,
-            landmark_noise=landmark_noise,
-            gyro_bias=gyro_bias,
-            accel_bias=accel_bias,
-            fov=fov,
-            max_range=max_range,
-        )
+        if scenario_file is None:
+            scenario = Figure8Scenario(**flags)
+        else:
+            base = figure8_from_mapping(_yaml_mapping(scenario_file), Figure8Scenario())
+            given = {k: v for k, v in flags.items() if _on_command_line(ctx, names.get(k, k))}
+            scenario = dataclasses.replace(base, **given)
     _write_sim(simulate(scenario), "figure8", output, fmt, detections, force)
 
 
@@ -431,6 +453,27 @@ def batch(
     typer.echo(f"{total - result.failed} of {total} logs succeeded; see {result.index_html}")
     if result.failed:
         raise typer.Exit(EXIT_SOME_FAILED)
+
+
+def _on_command_line(ctx: typer.Context, name: str) -> bool:
+    """Whether option ``name`` was given on the command line (not its default)."""
+    source = ctx.get_parameter_source(name)
+    return source is not None and source.name == "COMMANDLINE"
+
+
+def _yaml_mapping(path: Path) -> dict[str, object]:
+    """A YAML file that must hold a mapping (``ConfigError`` naming the file otherwise)."""
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise ConfigError(f"{path}: cannot read YAML: {str(err).splitlines()[0]}") from err
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a scenario file must be a YAML mapping")
+    try:
+        figure8_from_mapping(data, Figure8Scenario())
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from err
+    return data
 
 
 def main() -> None:

@@ -8,9 +8,11 @@ randomness comes from ``numpy.random.default_rng(seed)``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +35,7 @@ __all__ = [
     "Simulation",
     "TruthSample",
     "camera_visible",
+    "figure8_from_mapping",
     "figure8_truth",
     "simulate",
 ]
@@ -143,6 +146,39 @@ class Simulation:
         if isinstance(self.scenario, PaperScenario):
             return _paper_events(self.scenario, self.true_map)
         return _figure8_events(self.scenario, self.true_map)
+
+
+def figure8_from_mapping(data: Mapping[str, Any], base: Figure8Scenario) -> Figure8Scenario:
+    """``base`` with the fields of a parsed YAML mapping (``lislam simulate --scenario``).
+
+    Every field of :class:`Figure8Scenario` but ``gravity`` may be set; unknown keys and
+    values of the wrong type are ``ConfigError`` naming the key.
+    """
+    fields = {f.name: f for f in dataclasses.fields(Figure8Scenario) if f.name != "gravity"}
+    values: dict[str, Any] = {}
+    for key, raw in data.items():
+        if key not in fields:
+            raise ConfigError(
+                f"unknown scenario key {key!r} (allowed: {', '.join(sorted(fields))})"
+            )
+        default = getattr(base, key)
+        if isinstance(default, tuple):
+            if not isinstance(raw, list | tuple) or len(raw) != len(default):
+                raise ConfigError(f"scenario key {key} must be a list of {len(default)} numbers")
+            values[key] = tuple(_scenario_number(key, v) for v in raw)
+        elif isinstance(default, int):
+            if isinstance(raw, bool) or not isinstance(raw, int):
+                raise ConfigError(f"scenario key {key} must be an integer, got {raw!r}")
+            values[key] = raw
+        else:
+            values[key] = _scenario_number(key, raw)
+    return dataclasses.replace(base, **values)
+
+
+def _scenario_number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(f"scenario key {key} must hold finite numbers, got {value!r}")
+    return float(value)
 
 
 def simulate(scenario: PaperScenario | Figure8Scenario) -> Simulation:

@@ -162,3 +162,35 @@ def test_sample_logs_regenerate_byte_identically(name: str, tmp_path: Path) -> N
     shipped = ROOT / "sample_logs" / f"{name}.mcap"
     assert shipped.stat().st_size < 5 * 2**20
     assert out.read_bytes() == shipped.read_bytes()
+
+
+def test_every_figure8_setting_is_configurable(tmp_path: Path) -> None:
+    """`--scenario FILE` sets any field; options on the command line win."""
+    cfg = tmp_path / "sc.yaml"
+    cfg.write_text(
+        "room: [20.0, 15.0, 4.0]\nn_landmarks: 12\nduration: 4.0\ncamera_offset: [0.2, 0, 0]\n",
+        encoding="utf-8",
+    )
+    out = tmp_path / "f.mcap"
+    runner = CliRunner()
+    res = runner.invoke(
+        app, ["simulate", "figure8", "--scenario", str(cfg), "--duration", "1", "-o", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    with AnyReader([out]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        conn = next(c for c in reader.connections if c.topic == "/groundtruth/landmarks")
+        _, _, raw = next(reader.messages([conn]))
+        true_map: Any = reader.deserialize(raw, conn.msgtype)
+    assert counts["/imu"] == 201  # the command line's 1 s, not the file's 4 s
+    assert len(true_map.landmarks) == 12  # the file's n_landmarks
+    assert max(abs(lm.position.x) for lm in true_map.landmarks) == pytest.approx(10.0)
+    bad = tmp_path / "bad.yaml"
+    for text, needle in (("roomz: 1\n", "roomz"), ("room: 3\n", "room"), ("- a\n", "mapping")):
+        bad.write_text(text, encoding="utf-8")
+        res = runner.invoke(
+            app, ["simulate", "figure8", "--scenario", str(bad), "-o", str(tmp_path / "x.mcap")]
+        )
+        assert res.exit_code == 2
+        assert needle in res.output
+        assert not (tmp_path / "x.mcap").exists()
