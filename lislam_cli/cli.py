@@ -194,9 +194,6 @@ def run(
         with _progress("lislam run") as progress:
             result = run_log(log, output, cfg, force=force, progress=progress)
     _summary(result)
-    if result.partial is not None:
-        typer.echo(f"lislam: partial result: {result.output_path} is marked partial", err=True)
-        raise typer.Exit(EXIT_PARTIAL)
 
 
 @app.command()
