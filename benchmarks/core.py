@@ -1,0 +1,132 @@
+"""Issue 6: the observer core, IMU samples/s and landmark-frame updates/s.
+
+    python benchmarks/core.py [--seconds 1.0]
+
+IMU: the reference ``observer.propagate`` (one call per sample) against
+``fastcore.propagate_batch`` (numpy and numba backends) on blocks of 10 samples (the
+samples between two frames at 200/20 Hz) and of 10,000. Frames: the reference
+``observer.correct`` (the paper's observer: no bias, no gate; and lislam's defaults)
+against the compiled ``fastcore.correct_rows`` (paper's observer) for n = 5, 20, 100,
+1000 landmarks in a frame, with the cost per landmark to show the growth in n. Every
+number is measured in this run (best of 3 repetitions of ``--seconds`` each) and the
+speed-ups are against the reference measured here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from lislam_cli import fastcore, observer, so3
+from lislam_cli.config import RunConfig
+from lislam_cli.gains import ROS_GRAVITY
+
+
+def rate(fn: Callable[[], int], seconds: float) -> float:
+    """Items per second of ``fn`` (it returns how many items one call did), best of 3."""
+    fn()  # warm up (and compile)
+    best = 0.0
+    for _ in range(3):
+        done, start = 0, time.perf_counter()
+        while (elapsed := time.perf_counter() - start) < seconds:
+            done += fn()
+        best = max(best, done / elapsed)
+    return best
+
+
+def imu(seconds: float) -> None:
+    rng = np.random.default_rng(0)
+    k = 10_000
+    gyro, accel = rng.normal(size=(k, 3)), rng.normal(size=(k, 3)) * 3 + [0, 0, 9.81]
+    stamps = 10**9 + np.arange(1, k + 1, dtype=np.int64) * 5_000_000
+    s0 = observer.initial_state(10**9)
+
+    def reference() -> int:
+        s = s0
+        for j in range(200):
+            s = observer.propagate(s, gyro[j], accel[j], int(stamps[j]), ROS_GRAVITY)
+        return 200
+
+    def batch(backend: str, size: int) -> Callable[[], int]:
+        def run() -> int:
+            fastcore.propagate_batch(
+                s0.R, s0.v, s0.x, stamps[:size], s0.stamp_ns, gyro[:size], accel[:size],
+                ROS_GRAVITY.vector, s0.b_g, s0.b_a, backend=backend,
+            )  # fmt: skip
+            return size
+
+        return run
+
+    ref = rate(reference, seconds)
+    print(
+        f"IMU propagation [samples/s]  (target >= 1e6)\n  reference observer.propagate {ref:12,.0f}"
+    )
+    for backend in fastcore.backends():
+        for size in (10, 10_000):
+            r = rate(batch(backend, size), seconds)
+            print(f"  propagate_batch {backend:5s} block {size:6d} {r:12,.0f}  {r / ref:7.1f}x")
+
+
+def frames(seconds: float) -> None:
+    paper = observer.ObserverSettings(RunConfig().observer.gains, ROS_GRAVITY)
+    default = RunConfig().observer
+    print(
+        "\nlandmark-frame updates [frames/s] (target >= 1e5 at n = 20); [us per landmark]\n"
+        f"  {'n':>5} {'reference paper':>24} {'reference defaults':>24} "
+        f"{'compiled paper':>24} {'speed-up':>9}"
+    )
+    for n in (5, 20, 100, 1000):
+        rng = np.random.default_rng(n)
+        ids = np.arange(n, dtype=np.int64)
+        p = rng.normal(size=(n, 3)) * 3
+        R, x = so3.exp(rng.normal(size=3)), rng.normal(size=3)
+        y = (p - x) @ R + rng.normal(size=(n, 3)) * 0.01
+        s0 = observer.ObserverState(0, R, np.zeros(3), x, ids, p, rejected=np.zeros(n, np.int64))
+
+        def ref(settings: observer.ObserverSettings) -> Callable[[], int]:
+            def run() -> int:
+                observer.correct(s0, ids, y, 0.05, settings)  # noqa: B023
+                return 1
+
+            return run
+
+        g = observer.effective_gains(paper, n)
+        v_z, x_z = observer.v_z_columns(g, n, ROS_GRAVITY)
+        gains, rows, d = (g.k_R, g.k_v, g.k_x, g.k_p), ids.astype(np.intp), ROS_GRAVITY.d
+        Rw, vw, xw, pw = R.copy(), np.zeros(3), x.copy(), p.copy()
+
+        def compiled() -> int:
+            for _ in range(100):
+                fastcore.correct_rows(Rw, vw, xw, pw, rows, y, 0.05, gains, d, v_z, x_z)  # noqa: B023
+            return 100
+
+        r_paper, r_default = rate(ref(paper), seconds), rate(ref(default), seconds)
+        cells = [f"{r_paper:11,.0f} {1e6 / r_paper / n:8.2f}us"]
+        cells.append(f"{r_default:11,.0f} {1e6 / r_default / n:8.2f}us")
+        if fastcore.HAVE_NUMBA:
+            r_fast = rate(compiled, seconds)
+            cells.append(f"{r_fast:11,.0f} {1e6 / r_fast / n:8.3f}us")
+            cells.append(f"{r_fast / r_paper:8.1f}x")
+        print(f"  {n:>5} " + " ".join(f"{c:>24}" for c in cells))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=1.0)
+    a = parser.parse_args()
+    print(
+        f"python {sys.version.split()[0]}, numpy {np.__version__}, backends {fastcore.backends()}"
+    )
+    imu(a.seconds)
+    frames(a.seconds)
+
+
+if __name__ == "__main__":
+    main()
