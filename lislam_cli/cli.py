@@ -51,6 +51,7 @@ EXIT_OUTPUT = 4
 EXIT_PARTIAL = 5
 EXIT_SOME_FAILED = 6
 EXIT_INTERNAL = 70
+EXIT_INTERRUPTED = 130
 
 EXIT_CODES = {
     EXIT_OK: "success",
@@ -60,6 +61,7 @@ EXIT_CODES = {
     EXIT_PARTIAL: "partial result (damaged input processed up to the damage)",
     EXIT_SOME_FAILED: "lislam batch: some logs failed (see the summary)",
     EXIT_INTERNAL: "internal error (a bug)",
+    EXIT_INTERRUPTED: "interrupted (Ctrl-C); nothing written",
 }
 
 app = typer.Typer(
@@ -72,7 +74,8 @@ app = typer.Typer(
 )
 simulate_app = typer.Typer(
     rich_markup_mode=None,  # help texts hold units like [s] and [rad/s], not markup
-    help="Write a simulated log of a scenario (MCAP, ROS 1 bag or ROS 2 bag).", no_args_is_help=True
+    help="Write a simulated log of a scenario (MCAP, ROS 1 bag or ROS 2 bag).",
+    no_args_is_help=True,
 )
 app.add_typer(simulate_app, name="simulate")
 
@@ -120,7 +123,7 @@ def _errors() -> Iterator[None]:
         _maybe_raise()
         _fail(EXIT_INTERNAL, str(err))
     except KeyboardInterrupt:
-        _fail(130, "interrupted")
+        _fail(EXIT_INTERRUPTED, "interrupted")
 
 
 def _maybe_raise() -> None:
@@ -194,6 +197,9 @@ def run(
         with _progress("lislam run") as progress:
             result = run_log(log, output, cfg, force=force, progress=progress)
     _summary(result)
+    if result.partial is not None:
+        typer.echo(f"lislam: partial result: {result.output_path} is marked partial", err=True)
+        raise typer.Exit(EXIT_PARTIAL)
 
 
 @app.command()

@@ -26,6 +26,7 @@ from .logtypes import RawMessage, TopicInfo
 from .logtypes import describe_error as _describe
 from .mcapjson import McapReader, wants_mcap_reader
 from .messages import format_stamp
+from .recovery import Damage, RecoveredMcap, scan
 from .schemas import normalize_msgtype, typestore
 
 __all__ = [
@@ -47,6 +48,9 @@ class Log(Protocol):
 
     @property
     def path(self) -> Path: ...
+
+    @property
+    def damage(self) -> Damage | None: ...
 
     @property
     def format(self) -> str: ...
@@ -151,6 +155,11 @@ class LogReader:
         return dict(sorted(topics.items()))
 
     @property
+    def damage(self) -> None:
+        """Where the log is damaged: never (``recovery.RecoveredMcap`` reads damaged MCAP)."""
+        return None
+
+    @property
     def path(self) -> Path:
         """The log's path."""
         return self._path
@@ -249,11 +258,26 @@ class LogReader:
 
 
 def open_log(path: str | os.PathLike[str]) -> Log:
-    """Open a log for reading with the reader its format needs; LogError if it cannot."""
+    """Open a log for reading with the reader its format needs; LogError if it cannot.
+
+    An MCAP file is first scanned linearly (``recovery.scan``: record lengths, chunk sizes
+    and CRCs). A damaged one is read up to the damage by ``recovery.RecoveredMcap``, whose
+    ``damage`` says where and why; so is a sound one without a usable summary section.
+    """
     p = Path(path)
-    if log_format(p) == "mcap" and wants_mcap_reader(p):
-        return McapReader(p)
-    return LogReader(p)
+    if log_format(p) != "mcap":
+        return LogReader(p)
+    found = scan(p, deep=False)
+    if found.damage is not None:
+        return RecoveredMcap(p)
+    try:
+        if wants_mcap_reader(p):
+            return McapReader(p)
+        return LogReader(p)
+    except LogError:
+        if found.summary:
+            raise
+        return RecoveredMcap(p)  # sound, but no summary: read it linearly
 
 
 def find_topics(topics: Mapping[str, TopicInfo], msgtype: str) -> list[str]:

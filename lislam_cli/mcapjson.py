@@ -15,7 +15,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-from collections.abc import Collection, Iterator
+from collections.abc import Collection, Iterator, Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any, Self
@@ -30,7 +30,7 @@ from .errors import LislamError, LogError
 from .logtypes import RawMessage, TopicInfo, describe_error
 from .messages import format_stamp
 
-__all__ = ["McapReader", "wants_mcap_reader"]
+__all__ = ["McapReader", "MessageDecoder", "wants_mcap_reader"]
 
 
 def wants_mcap_reader(path: Path) -> bool:
@@ -49,6 +49,48 @@ def wants_mcap_reader(path: Path) -> bool:
             return any(c.message_encoding != "cdr" for c in summary.channels.values())
     except Exception:
         return False
+
+
+class MessageDecoder:
+    """Decodes the messages of MCAP channels: JSON by the schema's name, CDR by the embedded
+    ``ros2msg`` schema. ``schemas`` and ``channels``: the records by id (the ``mcap``
+    library's or the recovery scan's: ``name``, ``encoding``, ``data``; ``topic``,
+    ``message_encoding``, ``schema_id``)."""
+
+    def __init__(self, schemas_: Mapping[int, Any], channels: Mapping[int, Any]) -> None:
+        self._schemas = schemas_
+        self._channels = channels
+        self._stores: dict[int, Typestore] = {}
+
+    def msgtype(self, channel_id: int) -> str:
+        """The channel's message type (``pkg/msg/Type``; '' without a schema)."""
+        schema = self._schemas.get(self._channels[channel_id].schema_id)
+        return schemas.normalize_msgtype(schema.name) if schema is not None else ""
+
+    def decode(self, channel_id: int, data: bytes) -> Any:
+        """The message object of ``data``; LogError (or a library error) if it cannot."""
+        encoding = self._channels[channel_id].message_encoding
+        msgtype = self.msgtype(channel_id)
+        if encoding == "json":
+            value = json.loads(data)
+            if msgtype not in schemas.typestore().types:
+                raise LogError(f"unknown message type {msgtype!r} (not a ROS type lislam knows)")
+            return msgconvert.build(value, msgtype, schemas.typestore(), strict=True)
+        if encoding == "cdr":
+            return self._store(channel_id, msgtype).deserialize_cdr(data, msgtype)
+        raise LogError(f"message encoding {encoding!r} is not supported (cdr or json)")
+
+    def _store(self, channel_id: int, msgtype: str) -> Typestore:
+        """The type store of the channel's embedded ros2msg schema."""
+        store = self._stores.get(channel_id)
+        if store is None:
+            schema = self._schemas.get(self._channels[channel_id].schema_id)
+            if schema is None or schema.encoding != "ros2msg":
+                raise LogError("a CDR channel needs a ros2msg schema")
+            store = get_typestore(Stores.EMPTY)
+            store.register(get_types_from_msg(schema.data.decode(), msgtype))
+            self._stores[channel_id] = store
+        return store
 
 
 class McapReader:
@@ -85,7 +127,12 @@ class McapReader:
         self._count = int(stats.message_count)
         self._start = int(stats.message_start_time) if self._count else 0
         self._end = int(stats.message_end_time) if self._count else 0
-        self._stores: dict[int, Typestore] = {}
+        self._decoder = MessageDecoder(self._schemas, self._channels)
+
+    @property
+    def damage(self) -> None:
+        """Where the file is damaged: never (``recovery.RecoveredMcap`` reads damaged files)."""
+        return None
 
     @property
     def path(self) -> Path:
@@ -151,34 +198,12 @@ class McapReader:
             msgtype = schemas.normalize_msgtype(schema.name) if schema is not None else ""
             where = f"{self._path}: topic {channel.topic} at {format_stamp(message.log_time)}"
             try:
-                msg = self._decode(channel.id, channel.message_encoding, msgtype, message.data)
+                msg = self._decoder.decode(channel.id, message.data)
             except LislamError as err:
                 raise LogError(f"{where}: cannot decode {msgtype}: {err}") from err
             except Exception as err:
                 raise LogError(f"{where}: cannot decode {msgtype}: {describe_error(err)}") from err
             yield RawMessage(channel.topic, msgtype, int(message.log_time), msg)
-
-    def _decode(self, channel_id: int, encoding: str, msgtype: str, data: bytes) -> Any:
-        if encoding == "json":
-            value = json.loads(data)
-            if msgtype not in schemas.typestore().types:
-                raise LogError(f"unknown message type {msgtype!r} (not a ROS type lislam knows)")
-            return msgconvert.build(value, msgtype, schemas.typestore(), strict=True)
-        if encoding == "cdr":
-            return self._store(channel_id, msgtype).deserialize_cdr(data, msgtype)
-        raise LogError(f"message encoding {encoding!r} is not supported (cdr or json)")
-
-    def _store(self, channel_id: int, msgtype: str) -> Typestore:
-        """The type store of the channel's embedded ros2msg schema."""
-        store = self._stores.get(channel_id)
-        if store is None:
-            schema = self._schemas.get(self._channels[channel_id].schema_id)
-            if schema is None or schema.encoding != "ros2msg":
-                raise LogError("a CDR channel needs a ros2msg schema")
-            store = get_typestore(Stores.EMPTY)
-            store.register(get_types_from_msg(schema.data.decode(), msgtype))
-            self._stores[channel_id] = store
-        return store
 
     def _close_file(self) -> None:
         file, self._file = self._file, None

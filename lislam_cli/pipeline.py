@@ -69,6 +69,20 @@ ProgressCallback = Callable[[int, int], None]
 # Order of events that share a stamp.
 _MAP, _IMU, _TRUTH, _FRAME = 0, 1, 2, 3
 
+#: Inputs beyond these are corrupt, not physics (docs/bad-input.md): a run stops on them.
+MAX_GYRO = 1e3  # [rad/s] (IMUs saturate at about 35)
+MAX_ACCEL = 1e4  # [m/s^2] (about 1000 g; IMUs saturate at 16-200 g)
+MAX_LANDMARK_RANGE = 1e6  # [m]
+
+
+def _check_bounds(values: Any, limit: float, what: str, stamp_ns: int) -> None:
+    """LogError for a value beyond ``limit`` (absurd: a corrupt sample)."""
+    if not float(np.abs(values).max(initial=0.0)) <= limit:
+        raise LogError(
+            f"{what} at {format_stamp(stamp_ns)} is absurd: {np.asarray(values).tolist()} "
+            f"(beyond {limit:g})"
+        )
+
 
 @dataclass(frozen=True)
 class ErrorSummary:
@@ -95,6 +109,7 @@ class RunResult:
     landmarks: int
     errors: ErrorSummary | None
     warnings: tuple[str, ...] = ()
+    partial: str | None = None  # why the input was read only in part (a damaged file)
 
     @property
     def duration(self) -> float:
@@ -239,9 +254,18 @@ class _Inputs:
         """``(stamp, order, event)`` of a raw message of ``role``."""
         if role == "imu":
             stamp = _header_stamp(raw, self.path)
-            return [(stamp, _IMU, messages.imu_from_msg(raw.msg, stamp))]
+            sample = messages.imu_from_msg(raw.msg, stamp)
+            _check_bounds(sample.gyro, MAX_GYRO, "IMU angular velocity", stamp)
+            _check_bounds(sample.accel, MAX_ACCEL, "IMU linear acceleration", stamp)
+            return [(stamp, _IMU, sample)]
         if role == "landmarks":
             frame = self._frame(raw)
+            far = np.abs(frame.positions).max(axis=1, initial=0.0) > MAX_LANDMARK_RANGE
+            if far.any():
+                raise LogError(
+                    f"landmark position at {format_stamp(frame.stamp_ns)} is absurd (ids "
+                    f"{frame.ids[far].tolist()} beyond {MAX_LANDMARK_RANGE:g} m)"
+                )
             return [(frame.stamp_ns, _FRAME, frame)]
         stamp = _header_stamp(raw, self.path)
         out: list[tuple[int, int, object]] = [(stamp, _TRUTH, _Copy(raw.msgtype, raw.msg))]
@@ -354,12 +378,27 @@ class _Run:
     def handle(self, item: _Queued) -> None:
         try:
             self._handle(item)
+            if isinstance(item.event, (ImuSample, LandmarkFrame)):
+                self._check_finite(item)
         except LogError as err:
             raise LogError(f"{self.path}: topic {item.topic}: {err}") from err
         except LislamError as err:
             raise type(err)(
                 f"{self.path}: topic {item.topic}: at {_fmt(item.stamp_ns)}: {err}"
             ) from err
+
+    def _check_finite(self, item: _Queued) -> None:
+        """Refuse a non-finite estimate (absurd inputs): never write garbage."""
+        if not self.estimator.started:
+            return
+        s = self.estimator.state
+        total = float(s.R.sum() + s.v.sum() + s.x.sum() + s.p.sum())
+        if not math.isfinite(total):
+            raise LogError(
+                f"at {format_stamp(item.stamp_ns)}: the estimate is no longer finite after this "
+                f"{'IMU sample' if isinstance(item.event, ImuSample) else 'landmark frame'} "
+                "(absurd input values?); nothing written"
+            )
 
     def _handle(self, item: _Queued) -> None:
         ev = item.event
@@ -496,6 +535,7 @@ def run_log(
         world = config.ground_truth.world_frame or "world"
         true_map = load_map_file(config.ground_truth.map_file, world)
     with open_log(input_path) as reader:
+        damage = reader.damage
         infos = reader.topics()
         topics = resolve_topics(infos, config, input_path)
         roles = topics.roles()
@@ -550,9 +590,15 @@ def run_log(
                     f"{reorder.late_truth} ground-truth samples completed after the reorder "
                     "window passed them: no errors at their stamps"
                 )
+            partial: dict[str, str] = {}
+            if damage is not None:
+                warnings.append(f"{input_path}: {damage.describe()}; read up to the damage")
+                if damage.partial:
+                    partial = {"partial": "true", "partial_reason": damage.describe()}
             writer.add_metadata(
                 "lislam",
                 {
+                    **partial,
                     "version": __version__,
                     "input": input_path.name,
                     "input_sha256": file_sha256(input_path),
@@ -574,4 +620,5 @@ def run_log(
         landmarks=est.landmarks,
         errors=run.summary(),
         warnings=tuple(warnings),
+        partial=partial.get("partial_reason"),
     )

@@ -210,9 +210,20 @@ def test_bad_rosbag2_metadata(tmp_path: Path) -> None:
 def test_truncated_file(tmp_path: Path, log_path: Path) -> None:
     data = log_path.read_bytes()
     cut = tmp_path / "cut.mcap"
+    recovered = 0
+    errors: list[str] = []
     for size in [*range(1, 64), *range(64, len(data), 37), len(data) - 1]:
         cut.write_bytes(data[:size])
-        expect_log_error(cut)
+        try:  # read up to the damage (recovery.py), or one LogError line
+            with open_log(cut) as log:
+                assert log.damage is not None
+                n = sum(1 for _ in log.messages(list(log.topics())))
+                assert n == log.message_count > 0
+                recovered += 1
+        except LogError as err:
+            errors.append(str(err))
+    assert recovered > 0
+    assert all(e.startswith(str(cut)) and "\n" not in e for e in errors)
 
 
 def test_corrupt_bytes_give_log_errors_only(tmp_path: Path, log_path: Path) -> None:

@@ -150,7 +150,12 @@ def test_truncated_json_mcap(tmp_path: Path) -> None:
     with McapLogWriter(path, encoding="json") as w:
         w.write("/imu", schemas.IMU, messages.imu_to_msg(SAMPLE), SAMPLE.stamp_ns)
     data = path.read_bytes()
-    path.write_bytes(data[: len(data) - 40])
+    path.write_bytes(data[: len(data) - 40])  # the summary is cut: the message is intact
+    with open_log(path) as log:
+        assert log.damage is not None
+        assert not log.damage.partial
+        assert [r.topic for r in log.messages(list(log.topics()))] == ["/imu"]
+    path.write_bytes(data[:20])  # cut inside the header: nothing readable
     with pytest.raises(LogError) as info, open_log(path) as log:
         list(log.messages(list(log.topics())))
     assert str(info.value).startswith(str(path))
