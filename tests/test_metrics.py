@@ -165,7 +165,9 @@ def test_evaluation_without_ground_truth() -> None:
     assert ev.rpe == ()
     doc = ev.as_dict()
     assert doc["pairs"] == 0
-    assert any("innovation" in n for n in doc["notes"])
+    # lislam run writes /lislam/innovation: its statistics need no ground truth
+    assert ev.innovation is not None
+    assert ev.innovation.count > 0
 
 
 def test_evaluation_with_innovations() -> None:
