@@ -22,7 +22,7 @@ from typing import Any, Protocol, Self
 from rosbags.highlevel import AnyReader
 
 from .errors import LogError
-from .logtypes import RawMessage, TopicInfo
+from .logtypes import RawMessage, ReaderBase, TopicInfo
 from .logtypes import describe_error as _describe
 from .mcapjson import McapReader, wants_mcap_reader
 from .messages import format_stamp
@@ -108,7 +108,7 @@ def log_format(path: Path) -> str:
     raise LogError(msg)
 
 
-class LogReader:
+class LogReader(ReaderBase):
     """An open log (see :func:`open_log`); a context manager that closes it."""
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
@@ -133,7 +133,7 @@ class LogReader:
                 self._reader.close()
             msg = f"{self._what}: {_describe(err)}"
             raise LogError(msg) from err
-        self._message_count = count
+        self._count = count
         self._open = True
 
     def _add_missing_types(self) -> None:
@@ -160,33 +160,9 @@ class LogReader:
         return None
 
     @property
-    def path(self) -> Path:
-        """The log's path."""
-        return self._path
-
-    @property
     def format(self) -> str:
         """``"mcap"``, ``"ros1"`` or ``"rosbag2"``."""
         return self._format
-
-    @property
-    def start_ns(self) -> int:
-        """Log time of the first message (0 for a log without messages)."""
-        return self._start
-
-    @property
-    def end_ns(self) -> int:
-        """Log time of the last message, inclusive (0 for a log without messages)."""
-        return self._end
-
-    @property
-    def message_count(self) -> int:
-        """Number of messages on all topics."""
-        return self._message_count
-
-    def topics(self) -> dict[str, TopicInfo]:
-        """The topics by name (sorted)."""
-        return dict(self._topics)
 
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         """The messages of ``topics`` in log-time order; unknown topics raise LogError."""
@@ -242,19 +218,6 @@ class LogReader:
             except Exception as err:
                 msg = f"{self._what}: {_describe(err)}"
                 raise LogError(msg) from err
-
-    def __enter__(self) -> Self:
-        """Return self (the log is open already)."""
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Close the log."""
-        self.close()
 
 
 def open_log(path: str | os.PathLike[str]) -> Log:

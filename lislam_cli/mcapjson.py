@@ -17,8 +17,7 @@ import json
 import os
 from collections.abc import Collection, Iterator, Mapping
 from pathlib import Path
-from types import TracebackType
-from typing import IO, Any, Self
+from typing import IO, Any
 
 from mcap.reader import McapReader as _LibReader
 from mcap.reader import make_reader
@@ -27,7 +26,7 @@ from rosbags.typesys.store import Typestore
 
 from . import msgconvert, schemas
 from .errors import LislamError, LogError
-from .logtypes import RawMessage, TopicInfo, describe_error
+from .logtypes import RawMessage, ReaderBase, describe_error, merge_topics
 from .messages import format_stamp
 
 __all__ = ["McapReader", "MessageDecoder", "wants_mcap_reader"]
@@ -93,7 +92,7 @@ class MessageDecoder:
         return store
 
 
-class McapReader:
+class McapReader(ReaderBase):
     """An open MCAP file read with the ``mcap`` library (same interface as LogReader)."""
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
@@ -114,15 +113,14 @@ class McapReader:
             raise LogError(f"{self._what}: no summary section (the file is incomplete)")
         self._schemas = summary.schemas
         self._channels = summary.channels
-        counts = summary.statistics.channel_message_counts
-        topics: dict[str, TopicInfo] = {}
-        for cid, ch in sorted(self._channels.items()):
-            schema = self._schemas.get(ch.schema_id)
-            msgtype = schemas.normalize_msgtype(schema.name) if schema is not None else ""
-            old = topics.get(ch.topic)
-            count = counts.get(cid, 0) + (old.count if old else 0)
-            topics[ch.topic] = TopicInfo(ch.topic, msgtype, count)
-        self._topics = dict(sorted(topics.items()))
+        types = {cid: self._schemas.get(ch.schema_id) for cid, ch in self._channels.items()}
+        self._topics = merge_topics(
+            (
+                (cid, ch.topic, schemas.normalize_msgtype(s.name) if (s := types[cid]) else "")
+                for cid, ch in self._channels.items()
+            ),
+            summary.statistics.channel_message_counts,
+        )
         stats = summary.statistics
         self._count = int(stats.message_count)
         self._start = int(stats.message_start_time) if self._count else 0
@@ -135,33 +133,9 @@ class McapReader:
         return None
 
     @property
-    def path(self) -> Path:
-        """The log's path."""
-        return self._path
-
-    @property
     def format(self) -> str:
         """``"mcap"``."""
         return "mcap"
-
-    @property
-    def start_ns(self) -> int:
-        """Log time of the first message (0 for a log without messages)."""
-        return self._start
-
-    @property
-    def end_ns(self) -> int:
-        """Log time of the last message, inclusive (0 for a log without messages)."""
-        return self._end
-
-    @property
-    def message_count(self) -> int:
-        """Number of messages on all topics."""
-        return self._count
-
-    def topics(self) -> dict[str, TopicInfo]:
-        """The topics by name (sorted)."""
-        return dict(self._topics)
 
     def messages(self, topics: Collection[str]) -> Iterator[RawMessage]:
         """The messages of ``topics`` in log-time order; unknown topics raise LogError."""
@@ -214,16 +188,3 @@ class McapReader:
     def close(self) -> None:
         """Close the log (idempotent)."""
         self._close_file()
-
-    def __enter__(self) -> Self:
-        """Return self (the log is open already)."""
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Close the log."""
-        self.close()

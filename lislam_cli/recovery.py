@@ -36,14 +36,13 @@ import zlib
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
-from typing import IO, Any, Self
+from typing import IO, Any
 
 import lz4.frame  # type: ignore[import-untyped]
 import zstandard
 
 from .errors import LislamError, LogError
-from .logtypes import RawMessage, TopicInfo, describe_error
+from .logtypes import RawMessage, ReaderBase, describe_error, merge_topics
 from .mcapjson import MessageDecoder
 from .messages import format_stamp
 
@@ -356,7 +355,7 @@ def scan(path: str | os.PathLike[str], deep: bool = True) -> ScanResult:
     return scanner.result
 
 
-class RecoveredMcap:
+class RecoveredMcap(ReaderBase):
     """The intact part of an MCAP file, read linearly (same interface as LogReader).
 
     Messages come in file order. ``damage`` says where the file is damaged (``None`` for a
@@ -371,12 +370,11 @@ class RecoveredMcap:
         if r.messages == 0 and r.damage is not None and r.damage.partial:
             raise LogError(f"{self._path}: cannot read MCAP file: {r.damage.describe()}")
         self._decoder = MessageDecoder(r.schemas, r.channels)
-        topics: dict[str, TopicInfo] = {}
-        for cid, ch in sorted(r.channels.items()):
-            old = topics.get(ch.topic)
-            count = r.counts.get(cid, 0) + (old.count if old else 0)
-            topics[ch.topic] = TopicInfo(ch.topic, self._decoder.msgtype(cid), count)
-        self._topics = dict(sorted(topics.items()))
+        self._topics = merge_topics(
+            ((cid, ch.topic, self._decoder.msgtype(cid)) for cid, ch in r.channels.items()),
+            r.counts,
+        )
+        self._start, self._end, self._count = r.start_ns, r.end_ns, r.messages
         self._open = True
 
     @property
@@ -385,33 +383,9 @@ class RecoveredMcap:
         return self._found.damage
 
     @property
-    def path(self) -> Path:
-        """The log's path."""
-        return self._path
-
-    @property
     def format(self) -> str:
         """``"mcap"``."""
         return "mcap"
-
-    @property
-    def start_ns(self) -> int:
-        """Log time of the first message read (0 without one)."""
-        return self._found.start_ns
-
-    @property
-    def end_ns(self) -> int:
-        """Log time of the last message read, inclusive (0 without one)."""
-        return self._found.end_ns
-
-    @property
-    def message_count(self) -> int:
-        """Number of messages read (all topics)."""
-        return self._found.messages
-
-    def topics(self) -> dict[str, TopicInfo]:
-        """The topics by name (sorted), with the counts of the intact part."""
-        return dict(self._topics)
 
     def _wanted(self, topics: Collection[str]) -> set[int]:
         if not self._open:
@@ -459,16 +433,3 @@ class RecoveredMcap:
     def close(self) -> None:
         """Close the log (idempotent)."""
         self._open = False
-
-    def __enter__(self) -> Self:
-        """Return self (the log is open already)."""
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        """Close the log."""
-        self.close()
