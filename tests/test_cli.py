@@ -8,10 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from typer.testing import CliRunner
 
 from lislam_cli import __version__, messages, schemas
 from lislam_cli.cli import EXIT_CODES, app
+from lislam_cli.config import RunConfig, config_from_dict
 from lislam_cli.events import ImuSample
 from lislam_cli.logwrite import McapLogWriter
 
@@ -146,3 +148,13 @@ def test_log_without_landmarks_says_so(tmp_path: Path) -> None:
     assert res.exit_code == 3
     assert "no landmark topic" in res.output
     assert not (tmp_path / "imu_only.lislam.mcap").exists()
+
+
+def test_readme_config_example_is_the_defaults() -> None:
+    """The observer and initial sections of the README's config block are the defaults."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = readme[readme.index("```yaml\nobserver:") + len("```yaml\n") :]
+    data = yaml.safe_load(block[: block.index("```")])
+    cfg = config_from_dict({"observer": data["observer"], "initial": data["initial"]})
+    assert cfg.observer == RunConfig().observer
+    assert cfg.initial == RunConfig().initial
