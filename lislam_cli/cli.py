@@ -21,9 +21,12 @@ from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
     Progress,
+    ProgressColumn,
+    Task,
     TextColumn,
     TimeRemainingColumn,
 )
+from rich.text import Text
 
 from . import __version__
 from .alignment import AlignmentMethod
@@ -131,6 +134,18 @@ def _maybe_raise() -> None:
         raise  # noqa: PLE0704 - re-raise the exception being handled
 
 
+class _RateColumn(ProgressColumn):
+    """Items per second (blank until rich has measured a speed)."""
+
+    def __init__(self, unit: str) -> None:
+        super().__init__()
+        self.unit = unit
+
+    def render(self, task: Task) -> Text:
+        speed = task.finished_speed or task.speed
+        return Text("" if speed is None else f"{speed:,.0f} {self.unit}/s")
+
+
 @contextmanager
 def _progress(label: str, unit: str = "messages") -> Iterator[Callable[[int, int], None] | None]:
     """A progress bar on stderr when it is a terminal (none in pipes and tests)."""
@@ -142,6 +157,7 @@ def _progress(label: str, unit: str = "messages") -> Iterator[Callable[[int, int
         BarColumn(),
         MofNCompleteColumn(),
         TextColumn(unit),
+        _RateColumn(unit),
         TimeRemainingColumn(),
         transient=True,
     ) as bar:
