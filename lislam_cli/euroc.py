@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from . import so3
 from .errors import ConfigError, LogError
 from .events import (
+    Event,
     GroundTruthPose,
     GroundTruthVelocity,
     ImuSample,
@@ -59,7 +60,6 @@ __all__ = [
 
 Array = NDArray[np.float64]
 IdArray = NDArray[np.int64]
-Event = ImuSample | LandmarkFrame | GroundTruthPose | GroundTruthVelocity
 
 _MIN_DEPTH = 0.1  # [m] nothing closer than this is seen
 _DEFAULT_FOV = 90.0  # [deg] full cone without intrinsics

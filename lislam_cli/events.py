@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "Event",
     "GroundTruthPose",
     "GroundTruthVelocity",
     "ImuSample",
@@ -73,6 +74,10 @@ class GroundTruthVelocity:
     stamp_ns: int
     velocity: Array
     frame_id: str = ""
+
+
+Event = ImuSample | LandmarkFrame | GroundTruthPose | GroundTruthVelocity
+"""What a simulation or a log yields to the estimator, in stamp order."""
 
 
 def empty_ids() -> IdArray:

@@ -19,14 +19,19 @@ from .alignment import align_4dof
 from .config import InitialEstimate
 from .estimator import Estimator
 from .evaluation import TruthState, instant_errors
-from .events import GroundTruthPose, GroundTruthVelocity, ImuSample, LandmarkFrame, LandmarkMap
+from .events import (
+    Event,
+    GroundTruthPose,
+    ImuSample,
+    LandmarkFrame,
+    LandmarkMap,
+)
 from .gains import Gravity
 from .observer import ObserverSettings
 
 __all__ = ["Replay", "Scores", "replay"]
 
 Array = NDArray[np.float64]
-Event = ImuSample | LandmarkFrame | GroundTruthPose | GroundTruthVelocity
 
 
 @dataclass(frozen=True)

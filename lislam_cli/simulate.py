@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from . import so3
 from .errors import ConfigError
 from .events import (
+    Event,
     GroundTruthPose,
     GroundTruthVelocity,
     ImuSample,
@@ -41,7 +42,6 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
-Event = ImuSample | LandmarkFrame | GroundTruthPose | GroundTruthVelocity
 
 DEFAULT_START_NS = 1_700_000_000 * 10**9  # 2023-11-14T22:13:20Z: a fixed, non-zero epoch
 
