@@ -95,10 +95,18 @@ class BatchOutcome:
     error_kind: str = ""
     error: str = ""
     values: dict[str, str] = field(default_factory=dict)
+    partial: str = ""  # why a damaged log was read only in part ("" if whole)
 
     @property
     def ok(self) -> bool:
         return not self.error_kind
+
+    @property
+    def status(self) -> str:
+        """``ok``, ``partial`` (a damaged log, read up to the damage) or ``failed``."""
+        if not self.ok:
+            return "failed"
+        return "partial" if self.partial else "ok"
 
 
 @dataclass(frozen=True)
@@ -112,6 +120,10 @@ class BatchResult:
     @property
     def failed(self) -> int:
         return sum(not o.ok for o in self.outcomes)
+
+    @property
+    def partial(self) -> int:
+        return sum(o.status == "partial" for o in self.outcomes)
 
 
 # -- finding logs and naming results -------------------------------------------------------
@@ -244,7 +256,7 @@ def run_job(job: BatchJob) -> BatchOutcome:
     try:
         result = run_log(job.log, job.output, job.config, force=job.force)
         _, evaluation = make_report(job.output, job.report, job.settings, force=job.force)
-        return BatchOutcome(job, values=_values(result, evaluation))
+        return BatchOutcome(job, values=_values(result, evaluation), partial=result.partial or "")
     except (ConfigError, ObserverError) as err:
         return BatchOutcome(job, "config", str(err))
     except LogError as err:
@@ -305,9 +317,9 @@ def summary_csv(outcomes: Iterable[BatchOutcome], results: Path) -> str:
         row = dict.fromkeys(SUMMARY_COLUMNS, "")
         row.update(o.values)
         row["log"] = str(o.job.log)
-        row["status"] = "ok" if o.ok else "failed"
+        row["status"] = o.status
         row["error_kind"] = o.error_kind
-        row["error"] = o.error
+        row["error"] = o.error or o.partial
         if o.ok:
             row["output"] = _rel(o.job.output, results)
             row["report"] = _rel(o.job.report / "index.html", results)
@@ -324,7 +336,7 @@ def index_html(outcomes: Iterable[BatchOutcome], results: Path) -> str:
         if o.ok:
             href = html.escape(quote(_rel(o.job.report / "index.html", results)), quote=True)
             link = f'<a href="{href}">{name}</a>'
-            status = "ok"
+            status = f"partial: {html.escape(o.partial)}" if o.partial else "ok"
         else:
             link = name
             status = f"failed ({html.escape(o.error_kind)}): {html.escape(o.error)}"

@@ -468,10 +468,17 @@ def batch(
     for o in result.outcomes:
         if not o.ok:
             typer.echo(f"lislam: failed: {o.error}", err=True)
+        elif o.partial:
+            typer.echo(f"lislam: partial: {o.job.log}: {o.partial}", err=True)
     total = len(result.outcomes)
-    typer.echo(f"{total - result.failed} of {total} logs succeeded; see {result.index_html}")
+    partial = f" ({result.partial} partial)" if result.partial else ""
+    typer.echo(
+        f"{total - result.failed} of {total} logs succeeded{partial}; see {result.index_html}"
+    )
     if result.failed:
         raise typer.Exit(EXIT_SOME_FAILED)
+    if result.partial:
+        raise typer.Exit(EXIT_PARTIAL)
 
 
 def _on_command_line(ctx: typer.Context, name: str) -> bool:

@@ -137,3 +137,20 @@ def test_dask_executor_needs_a_scheduler(logs: Path, tmp_path: Path) -> None:
     assert "--scheduler" in res.output
     res = runner.invoke(app, ["batch", str(logs), "-o", str(tmp_path / "r"), "--executor", "x"])
     assert res.exit_code == 2
+
+
+def test_a_damaged_log_is_partial_not_ok(tmp_path: Path) -> None:
+    """A truncated log is run up to the damage: status partial, exit code 5."""
+    root = tmp_path / "logs"
+    root.mkdir()
+    data = figure8_log().read_bytes()
+    (root / "cut.mcap").write_bytes(data[: int(len(data) * 0.8)])
+    shutil.copy(figure8_log(), root / "whole.mcap")
+    results = tmp_path / "results"
+    res = runner.invoke(app, ["batch", str(root), "-o", str(results), "--jobs", "1"])
+    assert res.exit_code == 5, res.output
+    assert "2 of 2 logs succeeded (1 partial)" in res.output
+    rows = _rows(results / "summary.csv")
+    assert [r["status"] for r in rows] == ["partial", "ok"]
+    assert "damaged" in rows[0]["error"]
+    assert "partial: " in (results / "index.html").read_text()
