@@ -68,6 +68,7 @@ class Inspection:
     frames: dict[str, str]  # role -> frame_id of its first message
     tf_pairs: tuple[tuple[str, str], ...]  # (parent, child) seen on dynamic /tf topics
     run_error: str | None  # why ``lislam run`` would stop before streaming, if it would
+    damage: str | None = None  # where a damaged file stops being readable, and how much was
 
 
 def _first_frame(log: Log, topic: str) -> str | None:
@@ -128,6 +129,7 @@ def inspect_log(path: Path, config: RunConfig | None = None) -> Inspection:
             message_count=log.message_count,
             topics=topics,
             resolution=resolution,
+            damage=None if log.damage is None else log.damage.describe(),
             tree=tree,
             tree_error=tree_error,
             frames=frames,
@@ -181,8 +183,13 @@ def format_inspection(insp: Inspection) -> list[str]:
         f"log: {insp.path} ({_FORMATS.get(insp.format, insp.format)})",
         f"{insp.message_count} messages over {span:.3f} s, from {format_stamp(insp.start_ns)} "
         f"to {format_stamp(insp.end_ns)} (log time)",
-        "topics:",
     ]
+    if insp.damage is not None:
+        lines.append(
+            f"this file is {insp.damage}; counts and rates below are of the part read "
+            "(lislam run reads up to the damage and exits 5)"
+        )
+    lines.append("topics:")
     width = max((len(t.name) for t in insp.topics), default=5)
     twidth = max((len(t.msgtype) for t in insp.topics), default=4)
     for t in insp.topics:

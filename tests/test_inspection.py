@@ -149,3 +149,13 @@ def test_commands_are_listed_and_documented() -> None:
         "frames.transforms",
     ):
         assert type_ in inputs
+
+
+def test_inspect_says_a_file_is_damaged(tmp_path: Path) -> None:
+    data = (Path(__file__).resolve().parent.parent / "sample_logs" / "figure8.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    res = runner.invoke(app, ["inspect", str(cut)])
+    assert res.exit_code == 0, res.output
+    assert "this file is damaged at byte" in res.output
+    assert "exits 5" in res.output
