@@ -80,7 +80,7 @@ simulate_app = typer.Typer(
     help="Write a simulated log of a scenario (MCAP, ROS 1 bag or ROS 2 bag).",
     no_args_is_help=True,
 )
-app.add_typer(simulate_app, name="simulate")
+app.add_typer(simulate_app, name="simulate", short_help="Write a simulated log (MCAP or ROS bags).")
 
 _state = {"debug": False}
 
@@ -218,7 +218,7 @@ def run(
         raise typer.Exit(EXIT_PARTIAL)
 
 
-@app.command()
+@app.command(short_help="Topics, rates, frames; what lislam run would use.")
 def inspect(
     log: Annotated[Path, typer.Argument(help="Input log (.mcap, .bag or a ROS 2 bag).")],
     config: Annotated[
@@ -253,7 +253,7 @@ def _write_sim(
     typer.echo(f"wrote {path} ({n} messages)")
 
 
-@simulate_app.command("paper")
+@simulate_app.command("paper", short_help="The paper's Section 5 scenario.")
 def simulate_paper(
     output: _OutputOption = None,
     fmt: _FormatOption = "mcap",
@@ -264,7 +264,7 @@ def simulate_paper(
     _write_sim(simulate(PaperScenario()), "paper", output, fmt, detections, force)
 
 
-@simulate_app.command("figure8")
+@simulate_app.command("figure8", short_help="A figure-eight flight: FOV, noise, biases.")
 def simulate_figure8(
     ctx: typer.Context,
     output: _OutputOption = None,
@@ -326,7 +326,7 @@ def simulate_figure8(
     _write_sim(simulate(scenario), "figure8", output, fmt, detections, force)
 
 
-@simulate_app.command("euroc")
+@simulate_app.command("euroc", short_help="Real EuRoC IMU and truth, synthetic landmarks.")
 def simulate_euroc(
     imu: Annotated[Path, typer.Option("--imu", help="EuRoC imu0.csv (real IMU samples).")],
     groundtruth: Annotated[
@@ -386,7 +386,7 @@ def _settings(align: AlignmentMethod, align_from: str) -> EvaluationSettings:
     return EvaluationSettings(alignment=align, align_from=start)
 
 
-@app.command()
+@app.command(short_help="Estimate and truth as TUM files (for evo).")
 def export(
     output: Annotated[Path, typer.Argument(help="Output of lislam run (.mcap).")],
     directory: Annotated[
@@ -403,7 +403,7 @@ def export(
         typer.echo(f"wrote {result.truth} ({result.poses} poses, same stamps)")
 
 
-@app.command()
+@app.command(short_help="HTML report, figures and metrics.json of a run.")
 def report(
     output: Annotated[Path, typer.Argument(help="Output of lislam run (.mcap).")],
     directory: Annotated[
