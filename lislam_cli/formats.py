@@ -33,6 +33,7 @@ from . import msgconvert, schemas
 from .errors import OutputError
 from .logwrite import McapLogWriter
 from .messages import format_stamp
+from .outputs import check_not_input, check_parent
 
 __all__ = ["FORMATS", "BagWriter", "LogWriter", "open_writer", "ros_version"]
 
@@ -79,12 +80,8 @@ def open_writer(
 
 
 def _check_target(path: Path, fmt: str, force: bool, inputs: Iterable[Path]) -> None:
+    check_not_input(path, inputs)
     target = path.resolve()
-    for item in inputs:
-        source = Path(item).resolve()
-        if target == source or source in target.parents or target in source.parents:
-            msg = f"{path}: refusing to overwrite the input {item}"
-            raise OutputError(msg)
     if target.exists():
         if not force:
             msg = f"{path}: exists (use --force to overwrite it)"
@@ -95,13 +92,7 @@ def _check_target(path: Path, fmt: str, force: bool, inputs: Iterable[Path]) -> 
         if fmt != "ros1" and not (target.is_dir() and (target / "metadata.yaml").is_file()):
             msg = f"{path}: exists and is not a ROS 2 bag directory; not replacing it"
             raise OutputError(msg)
-    directory = target.parent
-    if not directory.is_dir():
-        msg = f"{path}: directory {directory} does not exist"
-        raise OutputError(msg)
-    if not os.access(directory, os.W_OK | os.X_OK):
-        msg = f"{path}: directory {directory} is not writable"
-        raise OutputError(msg)
+    check_parent(path)
 
 
 def _remove(path: Path) -> None:

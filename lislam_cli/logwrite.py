@@ -25,6 +25,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from . import msgconvert, schemas
 from .errors import OutputError
 from .messages import format_stamp
+from .outputs import check_not_input, check_writable
 
 __all__ = ["QOS_PROFILES", "McapLogWriter"]
 
@@ -54,29 +55,8 @@ _MAX_TIME = 2**64 - 1
 
 def _check_output(path: Path, force: bool, inputs: Iterable[str | os.PathLike[str]]) -> None:
     """Raise OutputError if ``path`` may not be written."""
-    target = path.resolve()
-    for item in inputs:
-        source = Path(item).resolve()
-        if (
-            target == source
-            or source in target.parents
-            or (target.exists() and source.exists() and os.path.samefile(target, source))
-        ):
-            msg = f"{path}: refusing to overwrite the input {item}"
-            raise OutputError(msg)
-    if target.is_dir():
-        msg = f"{path}: is a directory"
-        raise OutputError(msg)
-    if target.exists() and not force:
-        msg = f"{path}: exists (use --force to overwrite it)"
-        raise OutputError(msg)
-    directory = target.parent
-    if not directory.is_dir():
-        msg = f"{path}: directory {directory} does not exist"
-        raise OutputError(msg)
-    if not os.access(directory, os.W_OK | os.X_OK):
-        msg = f"{path}: directory {directory} is not writable"
-        raise OutputError(msg)
+    check_not_input(path, inputs)
+    check_writable(path, force=force)
 
 
 class McapLogWriter:

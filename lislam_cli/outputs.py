@@ -10,12 +10,41 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from .errors import OutputError
 
-__all__ = ["atomic_directory", "check_writable", "write_atomic"]
+__all__ = [
+    "atomic_directory",
+    "check_not_input",
+    "check_parent",
+    "check_writable",
+    "write_atomic",
+]
+
+
+def check_not_input(path: Path, inputs: Iterable[str | os.PathLike[str]]) -> None:
+    """Raise ``OutputError`` if ``path`` is an input, inside one, or contains one."""
+    target = Path(path).resolve()
+    for item in inputs:
+        source = Path(item).resolve()
+        if (
+            target == source
+            or source in target.parents
+            or target in source.parents
+            or (target.exists() and source.exists() and os.path.samefile(target, source))
+        ):
+            raise OutputError(f"{path}: refusing to overwrite the input {item}")
+
+
+def check_parent(path: Path) -> None:
+    """Raise ``OutputError`` unless the directory of ``path`` exists and is writable."""
+    parent = Path(path).resolve().parent
+    if not parent.is_dir():
+        raise OutputError(f"{path}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{path}: directory {parent} is not writable")
 
 
 def check_writable(path: Path, *, force: bool, directory: bool = False) -> None:
@@ -26,11 +55,7 @@ def check_writable(path: Path, *, force: bool, directory: bool = False) -> None:
         raise OutputError(f"{path}: {what}")
     if path.exists() and not force:
         raise OutputError(f"{path}: exists (use --force to overwrite it)")
-    parent = path.resolve().parent
-    if not parent.is_dir():
-        raise OutputError(f"{path}: directory {parent} does not exist")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputError(f"{path}: directory {parent} is not writable")
+    check_parent(path)
 
 
 def write_atomic(path: Path, data: bytes, *, force: bool = False) -> None:
