@@ -7,9 +7,12 @@ IMU: the reference ``observer.propagate`` (one call per sample) against
 samples between two frames at 200/20 Hz) and of 10,000. Frames: the reference
 ``observer.correct`` (the paper's observer: no bias, no gate; and lislam's defaults)
 against the compiled ``fastcore.correct_rows`` (paper's observer) for n = 5, 20, 100,
-1000 landmarks in a frame, with the cost per landmark to show the growth in n. Every
-number is measured in this run (best of 3 repetitions of ``--seconds`` each) and the
-speed-ups are against the reference measured here.
+1000 landmarks in a frame, with the cost per landmark to show the growth in n. The
+complete correction with lislam's defaults (bias and gate on): the reference against
+the compiled ``fastcore.correct_frame_kernel()`` called from Python, called in a numba
+loop (what a whole-block kernel does) and through ``fastcore.correct_state`` (the
+reference's interface). Every number is measured in this run (best of 3 repetitions of
+``--seconds`` each) and the speed-ups are against the reference measured here.
 """
 
 from __future__ import annotations
@@ -117,6 +120,73 @@ def frames(seconds: float) -> None:
         print(f"  {n:>5} " + " ".join(f"{c:>24}" for c in cells))
 
 
+def _numba_loop() -> Callable[..., float]:
+    import numba  # noqa: PLC0415
+
+    kernel = fastcore.correct_frame_kernel()
+
+    def loop(count: int, *args: object) -> float:
+        total = 0.0
+        for _ in range(count):
+            status, h = kernel(*args)
+            total += h + status
+        return total
+
+    compiled: Callable[..., float] = numba.njit()(loop)
+    return compiled
+
+
+def complete(seconds: float) -> None:
+    settings = RunConfig().observer
+    params = fastcore.pack_params(settings)
+    print(
+        "\ncomplete correction, lislam defaults (bias + gate) [frames/s] "
+        "(target >= 1e5 at n = 20)\n"
+        f"  {'n':>5} {'reference':>11} {'kernel (Python)':>24} {'kernel (numba loop)':>24} "
+        f"{'correct_state':>24}"
+    )
+    loop = _numba_loop() if fastcore.HAVE_NUMBA else None
+    for n in (5, 20, 100, 1000):
+        rng = np.random.default_rng(n)
+        ids = np.arange(n, dtype=np.int64)
+        p = rng.normal(size=(n, 3)) * 3
+        R, x = so3.exp(rng.normal(size=3)), rng.normal(size=3)
+        y = (p - x) @ R + rng.normal(size=(n, 3)) * 0.01
+        y[0] += 5.0  # one outlier for the gate
+        s0 = observer.ObserverState(0, R, np.zeros(3), x, ids, p, rejected=np.zeros(n, np.int64))
+
+        def ref() -> int:
+            observer.correct(s0, ids, y, 0.05, settings)  # noqa: B023
+            return 1
+
+        r_ref = rate(ref, seconds)
+        cells = [f"{r_ref:11,.0f}"]
+        if fastcore.HAVE_NUMBA and loop is not None:
+            kernel = fastcore.correct_frame_kernel()
+            args = (
+                R.copy(), np.zeros(3), x.copy(), p.copy(), np.zeros(3), np.zeros(3),
+                np.zeros(n, np.int64), ids, y, np.zeros(n, np.bool_), 0.05, params,
+                settings.gravity.d, np.zeros((n, 3)), np.zeros(n, np.bool_), np.zeros(3),
+            )  # fmt: skip
+
+            def from_python() -> int:
+                for _ in range(100):
+                    kernel(*args)  # noqa: B023
+                return 100
+
+            def in_numba() -> int:
+                loop(1000, *args)  # noqa: B023
+                return 1000
+
+            def wrapped() -> int:
+                fastcore.correct_state(s0, ids, y, 0.05, settings, params)  # noqa: B023
+                return 1
+
+            for r in (rate(from_python, seconds), rate(in_numba, seconds), rate(wrapped, seconds)):
+                cells.append(f"{r:11,.0f} {r / r_ref:8.1f}x")
+        print(f"  {n:>5} {cells[0]} " + " ".join(f"{c:>24}" for c in cells[1:]))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=1.0)
@@ -126,6 +196,7 @@ def main() -> None:
     )
     imu(a.seconds)
     frames(a.seconds)
+    complete(a.seconds)
 
 
 if __name__ == "__main__":
