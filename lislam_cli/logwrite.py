@@ -8,6 +8,12 @@ The output goes to a temporary file next to the target and is renamed onto it on
 success, so a failed run never leaves a partial file nor destroys an existing one. The
 bytes depend only on what is written: no wall clock, fixed compression (lz4, which
 rosbags already needs, so every MCAP reader of the stack can decompress it).
+
+The MCAP is written by :class:`~lislam_cli.mcapfast.FastMcapWriter` (the layout of
+``mcap.writer.Writer``, sequence numbers 0): single messages go out in chunks as the buffer
+fills; batches (:meth:`McapLogWriter.write_many_raw`, :meth:`McapLogWriter.write_fixed_raw`)
+stay buffered until :meth:`McapLogWriter.flush` or the end, and what is buffered is merged
+by log time (ties in the order written).
 """
 
 from __future__ import annotations
@@ -15,15 +21,17 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any, Self
 
-from mcap.writer import CompressionType, IndexType, Writer
+import numpy as np
+from numpy.typing import NDArray
 
 from . import msgconvert, schemas
 from .errors import OutputError
+from .mcapfast import FastMcapWriter
 from .messages import format_stamp
 from .outputs import check_not_input, check_writable
 
@@ -83,7 +91,7 @@ class McapLogWriter:
         _check_output(self._path, force, inputs)
         self._tmp = self._path.resolve().parent / f".{self._path.name}.tmp-{os.getpid()}"
         self._file: IO[bytes] | None = None
-        self._writer: Writer | None = None
+        self._writer: FastMcapWriter | None = None
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[str, int]] = {}
         self._used = False
@@ -101,17 +109,23 @@ class McapLogWriter:
         self._used = True
         try:
             self._file = self._tmp.open("wb")
-            self._writer = Writer(
-                self._file,
-                chunk_size=_CHUNK_SIZE,
-                compression=CompressionType.LZ4,
-                index_types=IndexType.ALL,
-            )
-            self._writer.start(profile="ros2" if self._encoding == "cdr" else "", library=_LIBRARY)
         except OSError as err:
             self._discard()
             msg = f"{self._path}: cannot write {self._tmp.name}: {err.strerror or err}"
             raise OutputError(msg) from err
+        self._writer = FastMcapWriter(
+            self._file,
+            profile="ros2" if self._encoding == "cdr" else "",
+            library=_LIBRARY,
+            chunk_size=_CHUNK_SIZE,
+            compression="lz4",
+            name=str(self._path),
+        )
+        try:
+            self._writer.start()
+        except OutputError:
+            self._discard()
+            raise
         return self
 
     def __exit__(
@@ -125,12 +139,14 @@ class McapLogWriter:
             self._discard()
             return
         try:
-            finish: Callable[[], None] = self._require().finish  # untyped in mcap
-            finish()
+            self._require().finish()
             file, self._file, self._writer = self._file, None, None
             if file is not None:
                 file.close()
             os.replace(self._tmp, self._path)
+        except OutputError:
+            self._discard()
+            raise
         except OSError as err:
             self._discard()
             msg = f"{self._path}: cannot write: {err.strerror or err}"
@@ -145,7 +161,7 @@ class McapLogWriter:
         with contextlib.suppress(OSError):
             self._tmp.unlink(missing_ok=True)
 
-    def _require(self) -> Writer:
+    def _require(self) -> FastMcapWriter:
         if self._writer is None:
             msg = f"{self._path}: writer is not open (use it in a with statement)"
             raise OutputError(msg)
@@ -214,22 +230,40 @@ class McapLogWriter:
         if not 0 <= stamp_ns <= _MAX_TIME:
             msg = f"{self._path}: topic {topic}: stamp {stamp_ns} ns is outside [0, 2^64)"
             raise OutputError(msg)
-        channel_id = self._channel(topic, typename)
-        try:
-            self._require().add_message(
-                channel_id, log_time=stamp_ns, data=data, publish_time=stamp_ns
-            )
-        except OSError as err:
-            msg = f"{self._path}: cannot write: {err.strerror or err}"
-            raise OutputError(msg) from err
+        self._require().add_message(self._channel(topic, typename), stamp_ns, data)
+
+    def write_many_raw(
+        self,
+        topic: str,
+        typename: str,
+        log_times: NDArray[np.int64] | NDArray[np.uint64],
+        payload: NDArray[np.uint8],
+        offsets: NDArray[np.int64],
+    ) -> None:
+        """Buffer k pre-serialised messages: message i is ``payload[offsets[i]:offsets[i+1]]``.
+
+        Log and publish time ``log_times[i]``; the arrays must not change until the next
+        :meth:`flush` (or the end), when the buffer is merged by log time and written.
+        """
+        self._require().add_batch(self._channel(topic, typename), log_times, payload, offsets)
+
+    def write_fixed_raw(
+        self,
+        topic: str,
+        typename: str,
+        log_times: NDArray[np.int64] | NDArray[np.uint64],
+        rows: NDArray[np.uint8],
+    ) -> None:
+        """Buffer k pre-serialised messages of one size: row i of ``rows`` (k, size)."""
+        self._require().add_fixed(self._channel(topic, typename), log_times, rows)
+
+    def flush(self) -> None:
+        """Write everything buffered (merged by log time) to the file."""
+        self._require().flush()
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """Write an MCAP metadata record ``name`` with string keys and values."""
         if not all(isinstance(k, str) and isinstance(v, str) for k, v in data.items()):
             msg = f"{self._path}: metadata {name}: keys and values must be strings"
             raise OutputError(msg)
-        try:
-            self._require().add_metadata(name, dict(data))
-        except OSError as err:
-            msg = f"{self._path}: cannot write: {err.strerror or err}"
-            raise OutputError(msg) from err
+        self._require().add_metadata(name, dict(data))
