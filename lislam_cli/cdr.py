@@ -21,13 +21,18 @@ from . import so3
 from .errors import OutputError
 
 __all__ = [
+    "align8",
     "decode_imu",
+    "float64_seq",
     "header",
+    "int64_seq",
     "landmark_array",
     "observer_errors",
     "odometry",
+    "pad",
     "pose_bytes",
     "pose_stamped",
+    "string",
     "vector3_stamped",
 ]
 
@@ -128,8 +133,10 @@ def _int64_seq(offset: int, values: NDArray[np.int64]) -> bytes:
     return buf
 
 
-def _float64_seq(offset: int, values: Array) -> bytes:
-    buf = bytes(_pad(offset, 4)) + struct.pack("<I", len(values))
+def _float64_seq(offset: int, values: Array, count: int | None = None) -> bytes:
+    """A ``float64[]`` (or, with ``count`` elements of several floats, a sequence of
+    ``float64`` structs such as ``Vector3[]``) at ``offset``."""
+    buf = bytes(_pad(offset, 4)) + struct.pack("<I", len(values) if count is None else count)
     if len(values):
         buf += bytes(_pad(offset + len(buf), 8)) + values.astype("<f8").tobytes()
     return buf
@@ -214,3 +221,11 @@ def decode_imu(data: bytes | memoryview) -> tuple[int, str, Array, Array]:
     gyro = body[13:16].astype(np.float64)
     accel = body[25:28].astype(np.float64)
     return sec * _NS + nanosec, frame_id, gyro, accel
+
+
+pad = _pad
+string = _string
+MAX_STAMP_NS = _MAX_STAMP_NS
+int64_seq = _int64_seq
+float64_seq = _float64_seq
+align8 = _align8

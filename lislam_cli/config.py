@@ -65,6 +65,10 @@ class TopicConfig:
     tf_static: str | None = None
 
 
+#: ``backend``: the compiled core (numba) or the numpy reference; same results to 1e-12.
+BACKENDS = ("auto", "numba", "numpy")
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Everything ``lislam run`` needs besides the paths."""
@@ -81,6 +85,7 @@ class RunConfig:
     ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
     map_frame: str = "map"
     reorder_window: float = 0.5  # [s] stamps may arrive this much out of order
+    backend: str = "auto"  # the observer core: auto (numba if installed), numba, numpy
 
     def as_dict(self) -> dict[str, Any]:
         """A plain, YAML-serialisable view (written into the output's metadata)."""
@@ -122,6 +127,7 @@ class RunConfig:
             "ground_truth": self.ground_truth.as_dict(),
             "map_frame": self.map_frame,
             "reorder_window": self.reorder_window,
+            "backend": self.backend,
         }
 
 
@@ -283,7 +289,13 @@ def _topics(data: Mapping[str, Any]) -> TopicConfig:
 def config_from_dict(data: Mapping[str, Any], base: Path | None = None) -> RunConfig:
     """Validate a parsed YAML document (``base``: the directory of relative paths)."""
     inputs = {"frames", "detections", "ground_truth"}  # inputconfig.py
-    _check_keys("", data, {"observer", "initial", "topics", "map_frame", "reorder_window", *inputs})
+    top = {"observer", "initial", "topics", "map_frame", "reorder_window", "backend"}
+    _check_keys("", data, top | inputs)
+    backend = data.get("backend", "auto")
+    if backend not in BACKENDS:
+        raise ConfigError(
+            f"config key backend must be one of {', '.join(BACKENDS)}, got {backend!r}"
+        )
     window = _number("reorder_window", data.get("reorder_window", 0.5))
     if window < 0.0:
         raise ConfigError(f"config key reorder_window must be >= 0, got {window}")
@@ -301,6 +313,7 @@ def config_from_dict(data: Mapping[str, Any], base: Path | None = None) -> RunCo
         ),
         map_frame=map_frame,
         reorder_window=window,
+        backend=backend,
     )
 
 

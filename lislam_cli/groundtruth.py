@@ -148,6 +148,10 @@ class TruthAssembler:
         self._T_BI = body_to_imu
         self._lever = float(np.linalg.norm(body_to_imu.translation)) > 0.0
 
+    @property
+    def body_to_imu(self) -> Transform:
+        return self._T_BI
+
     def add_velocity(self, v: GroundTruthVelocity) -> None:
         self._velocities[v.stamp_ns] = v.velocity
         while len(self._velocities) > MAX_PENDING_VELOCITIES:  # no pose comes to take them

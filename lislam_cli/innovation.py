@@ -19,11 +19,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import messages, schemas
+from . import cdr, messages, schemas
 from .errors import LogError
 from .observer import Correction
 
-__all__ = ["INNOVATION_TOPIC", "FrameInnovation", "innovation_from_msg", "innovation_msg"]
+__all__ = [
+    "INNOVATION_TOPIC",
+    "FrameInnovation",
+    "innovation_bytes",
+    "innovation_from_msg",
+    "innovation_msg",
+]
 
 INNOVATION_TOPIC = "/lislam/innovation"
 
@@ -96,3 +102,21 @@ def innovation_from_msg(msg: Any) -> FrameInnovation:
         omega_delta=omega,
         correction_duration=h,
     )
+
+
+def innovation_bytes(correction: Correction, frame_id: str) -> bytes:
+    """:func:`innovation_msg` serialised as CDR, without building the message object."""
+    r = np.asarray(correction.innovations, dtype=np.float64).reshape(-1, 3)
+    ids = np.asarray(correction.ids, dtype=np.int64).reshape(-1)
+    if len(r) != len(ids):
+        ids = np.zeros(0, dtype=np.int64)
+    rejected = np.asarray(getattr(correction, "rejected_ids", ()), dtype=np.int64).reshape(-1)
+    new = np.asarray(correction.new_ids, dtype=np.int64).reshape(-1)
+    buf = cdr.header(correction.stamp_ns, frame_id)
+    buf += cdr.int64_seq(len(buf) - 4, ids)
+    buf += cdr.float64_seq(len(buf) - 4, r.reshape(-1), count=len(r))
+    buf += cdr.int64_seq(len(buf) - 4, new)
+    buf += cdr.int64_seq(len(buf) - 4, rejected)
+    buf = cdr.align8(buf)
+    w = np.asarray(correction.omega_delta, dtype=np.float64).reshape(3)
+    return buf + np.array([*w, float(correction.h)], dtype="<f8").tobytes()

@@ -173,6 +173,29 @@ class LogReader(ReaderBase):
         for connection, log_time, _ in self._raw(self._connections(topics)):
             yield connection.topic, log_time
 
+    @property
+    def cdr(self) -> bool:
+        """Whether the raw messages are CDR (MCAP and ROS 2 bags; ROS 1 bags are not)."""
+        return self._format != "ros1"
+
+    def raw_messages(self, topics: Collection[str]) -> Iterator[tuple[str, str, int, bytes]]:
+        """``(topic, type, log time, serialised bytes)`` in log-time order, undecoded;
+        :meth:`decode` turns one into a :class:`RawMessage`."""
+        for connection, log_time, raw in self._raw(self._connections(topics)):
+            yield connection.topic, connection.msgtype, log_time, raw
+
+    def decode(self, topic: str, msgtype: str, log_time: int, raw: bytes) -> RawMessage:
+        """The message of :meth:`raw_messages`' bytes; LogError if they do not decode."""
+        try:
+            decoded = self._reader.deserialize(raw, msgtype)
+        except Exception as err:
+            msg = (
+                f"{self._path}: topic {topic} at {format_stamp(log_time)}: "
+                f"cannot decode {msgtype}: {_describe(err)}"
+            )
+            raise LogError(msg) from err
+        return RawMessage(topic, msgtype, log_time, decoded)
+
     def _connections(self, topics: Collection[str]) -> list[Any]:
         if not self._open:
             msg = f"{self._path}: log is closed"
@@ -199,15 +222,7 @@ class LogReader(ReaderBase):
 
     def _iterate(self, connections: list[Any]) -> Iterator[RawMessage]:
         for connection, log_time, raw in self._raw(connections):
-            try:
-                decoded = self._reader.deserialize(raw, connection.msgtype)
-            except Exception as err:
-                msg = (
-                    f"{self._path}: topic {connection.topic} at {format_stamp(log_time)}: "
-                    f"cannot decode {connection.msgtype}: {_describe(err)}"
-                )
-                raise LogError(msg) from err
-            yield RawMessage(connection.topic, connection.msgtype, log_time, decoded)
+            yield self.decode(connection.topic, connection.msgtype, log_time, raw)
 
     def close(self) -> None:
         """Close the log (idempotent)."""

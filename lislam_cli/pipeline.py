@@ -5,9 +5,13 @@ configuration) and the IMU frame (``frames.imu``, else the first IMU message's f
 are read. Then the inputs are converted as they are read — detections to landmark
 frames in the IMU frame (``y_imu = R_IC y_cam + t_IC``, stamps plus
 ``detections.time_offset``), ground truth to the IMU's truth (``groundtruth.py``) — and
-merged across topics in stamp order through a bounded reordering window; at equal stamps
-the order is: true map, IMU, ground truth, landmark frame (so the estimate published at a
-stamp does not yet contain that stamp's frame, see ``estimator.py``). Memory does not
+merged across topics in stamp order through a bounded reordering window
+(``runblocks.Collector``); at equal stamps the order is: true map, IMU, ground truth,
+landmark frame (so the estimate published at a stamp does not yet contain that stamp's
+frame, see ``estimator.py``). The merged inputs are processed in blocks
+(``runblocks.BlockRun``: the compiled observer core, vectorised errors and output
+encoding); in CDR logs the fixed-layout IMU and PoseStamped/Vector3Stamped ground truth
+are read straight from their bytes (``fastdecode``, ``truthbatch``). Memory does not
 grow with the log's length. Output topics (names and types are part of the interface):
 
 * ``/lislam/pose`` ``geometry_msgs/msg/PoseStamped``: the estimated body (IMU) pose;
@@ -23,29 +27,38 @@ grow with the log's length. Output topics (names and types are part of the inter
 from __future__ import annotations
 
 import hashlib
-import heapq
-import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
-from . import __version__, cdr, detections, messages, schemas
+from . import __version__, detections, fastdecode, messages, runblocks, schemas, so3
+from .blockcore import IMU, NonFiniteEstimateError
 from .config import RunConfig
 from .errors import LislamError, LogError
-from .estimator import Estimator
-from .evaluation import InstantErrors, TruthState, instant_errors
+from .evaluation import InstantErrors, TruthState
 from .events import ImuSample, LandmarkFrame, LandmarkMap
 from .frames import FrameTree, Transform, frame_to, normalize_frame, transforms_from_tf_msg
 from .groundtruth import BodyPose, TruthAssembler, body_poses_from_msg, load_map_file
-from .innovation import INNOVATION_TOPIC, innovation_msg
-from .logread import Log, RawMessage, open_log
+from .logread import Log, LogReader, RawMessage, TopicInfo, open_log
 from .logwrite import McapLogWriter
 from .messages import format_stamp
 from .resolve import ResolvedTopics, resolve_topics
+from .runblocks import (
+    ERRORS_TOPIC,
+    LANDMARKS_TOPIC,
+    ODOMETRY_TOPIC,
+    POSE_TOPIC,
+    TRUTH_POSE_TOPIC,
+    TRUTH_VELOCITY_TOPIC,
+    BlockRun,
+    Collector,
+    Released,
+)
+from .truthbatch import PoseBatcher
 
 __all__ = [
     "ErrorSummary",
@@ -57,16 +70,17 @@ __all__ = [
     "run_log",
 ]
 
-POSE_TOPIC = "/lislam/pose"
-ODOMETRY_TOPIC = "/lislam/odometry"
-LANDMARKS_TOPIC = "/lislam/landmarks"
-ERRORS_TOPIC = "/lislam/errors"
-TRUTH_POSE_TOPIC = "/lislam/groundtruth/pose"
-TRUTH_VELOCITY_TOPIC = "/lislam/groundtruth/velocity"
-
+__all__ += [
+    "ERRORS_TOPIC",
+    "LANDMARKS_TOPIC",
+    "ODOMETRY_TOPIC",
+    "POSE_TOPIC",
+    "TRUTH_POSE_TOPIC",
+    "TRUTH_VELOCITY_TOPIC",
+]
 ProgressCallback = Callable[[int, int], None]
 
-# Order of events that share a stamp.
+# Order of events that share a stamp (the collector releases them in this order).
 _MAP, _IMU, _TRUTH, _FRAME = 0, 1, 2, 3
 
 #: Inputs beyond these are corrupt, not physics (docs/bad-input.md): a run stops on them.
@@ -128,56 +142,6 @@ class _Copy:
 
     msgtype: str
     msg: Any
-
-
-@dataclass(order=True)
-class _Queued:
-    stamp_ns: int
-    order: int
-    seq: int
-    topic: str = field(compare=False)
-    event: object = field(compare=False)
-
-
-class _Reorder:
-    """Release items in stamp order once they are ``window`` older than the newest stamp
-    seen; an input message older than one already released is an error."""
-
-    def __init__(self, window_ns: int, path: Path) -> None:
-        self._heap: list[_Queued] = []
-        self._window = window_ns
-        self._newest = -(2**63)
-        self._released = -(2**63)
-        self._path = path
-        self.late_truth = 0
-
-    def push(self, item: _Queued) -> Iterator[_Queued]:
-        if item.stamp_ns < self._released:
-            if isinstance(item.event, TruthState):  # completed one pose late: skip it
-                self.late_truth += 1
-                return
-            late = (self._released - item.stamp_ns) * 1e-9
-            raise LogError(
-                f"{self._path}: topic {item.topic}: stamp {_fmt(item.stamp_ns)} goes back "
-                f"{late:.6f} s, more than the reorder window {self._window * 1e-9:g} s"
-            )
-        heapq.heappush(self._heap, item)
-        self._newest = max(self._newest, item.stamp_ns)
-        while self._heap and self._newest - self._heap[0].stamp_ns > self._window:
-            yield self._pop()
-
-    def flush(self) -> Iterator[_Queued]:
-        while self._heap:
-            yield self._pop()
-
-    def _pop(self) -> _Queued:
-        item = heapq.heappop(self._heap)
-        self._released = item.stamp_ns
-        return item
-
-
-def _fmt(stamp_ns: int) -> str:
-    return f"{stamp_ns // 10**9}.{stamp_ns % 10**9:09d}"
 
 
 def _header_stamp(raw: RawMessage, path: Path) -> int:
@@ -316,6 +280,12 @@ class _Inputs:
             to_imu = self._to_imu[frame.frame_id] = found
         return frame_to(frame, to_imu, self.imu_frame)
 
+    def pose_batcher(self, stamp_ns: int) -> PoseBatcher:
+        """The batched assembler of a PoseStamped truth (body frame checked as the first
+        pose's; see ``_truth_assembler``)."""
+        assembler = self._truth_assembler(BodyPose(stamp_ns, "", "", np.eye(3), np.zeros(3)))
+        return PoseBatcher(self.topics.ground_truth_velocity is not None, assembler.body_to_imu)
+
     def _truth_assembler(self, pose: BodyPose | None = None) -> TruthAssembler:
         """The assembler; the first pose fixes the body frame and its transform to the IMU."""
         if pose is None or self._body is not None:
@@ -356,162 +326,189 @@ class _Inputs:
         return body
 
 
-class _Run:
-    """The state of one run: estimator, true map, accumulated errors."""
+class _Feed:
+    """Converted inputs into the collector; a block is processed whenever one is full."""
+
+    def __init__(self, inputs: _Inputs, collector: Collector, run: BlockRun, path: Path) -> None:
+        self.inputs = inputs
+        self.collector = collector
+        self.run = run
+        self.path = path
+
+    def events(self, topic: str, events: list[tuple[int, int, object]], raw: bytes | None) -> None:
+        c = self.collector
+        for stamp, _, event in events:
+            if isinstance(event, ImuSample):
+                c.imu(topic, stamp, (*event.gyro.tolist(), *event.accel.tolist()))
+            elif isinstance(event, LandmarkFrame):
+                c.frame(topic, event)
+            elif isinstance(event, TruthState):
+                c.truth(topic, event)
+            elif isinstance(event, LandmarkMap):
+                c.true_map(topic, stamp, event)
+            elif isinstance(event, _Copy):
+                msgtype = schemas.normalize_msgtype(event.msgtype)
+                data = raw if raw is not None else _serialise(event.msg, msgtype)
+                c.copy(topic, stamp, msgtype, data)
+
+    def process(self, block: Released) -> None:
+        try:
+            self.run.process(block)
+        except NonFiniteEstimateError as err:
+            topic = block.imu_topic
+            if err.kind != IMU:
+                topic = next(t for t, f in block.frames if f.stamp_ns == err.stamp_ns)
+            what = "IMU sample" if err.kind == IMU else "landmark frame"
+            raise LogError(
+                f"{self.path}: topic {topic}: at {format_stamp(err.stamp_ns)}: the estimate is "
+                f"no longer finite after this {what} (absurd input values?); nothing written"
+            ) from err
+        except LislamError as err:
+            raise type(err)(f"{self.path}: {err}") from err
+
+
+def _serialise(msg: Any, msgtype: str) -> bytes:
+    return bytes(schemas.typestore().serialize_cdr(msg, msgtype))
+
+
+class _Read:
+    """The read loop: each message to its converter; the fixed-layout types of CDR logs
+    (IMU, PoseStamped ground truth and its velocity) straight from their bytes."""
 
     def __init__(
-        self, config: RunConfig, writer: McapLogWriter, path: Path, imu_frame: str
+        self,
+        reader: Log,
+        inputs: _Inputs,
+        feed: _Feed,
+        raw_reader: LogReader | None,
+        topics: ResolvedTopics,
+        infos: dict[str, TopicInfo],
+        path: Path,
     ) -> None:
-        self.config = config
-        self.writer = writer
+        self.reader = reader
+        self.inputs = inputs
+        self.feed = feed
+        self.collector = feed.collector
+        self.raw_reader = raw_reader
+        self.topics = topics
         self.path = path
-        self.estimator = Estimator(config.observer, config.initial)
-        self.true_map: LandmarkMap | None = None
-        self.imu_frame = imu_frame
-        self.first_ns: int | None = None
-        self.last_ns: int | None = None
-        self.err_sq = np.zeros(3)
-        self.err_lm_count = 0
-        self.err_samples = 0
-        self.last_errors: InstantErrors | None = None
+        self.window_ns = int(inputs.config.reorder_window * 1e9)
+        pose_type = None if topics.ground_truth_pose is None else infos[topics.ground_truth_pose]
+        self.batch_truth = (
+            raw_reader is not None
+            and pose_type is not None
+            and schemas.normalize_msgtype(pose_type.msgtype) == schemas.POSE_STAMPED
+        )
+        self.batcher: PoseBatcher | None = None
 
-    def handle(self, item: _Queued) -> None:
+    @property
+    def without_velocity(self) -> int:
+        return 0 if self.batcher is None else self.batcher.without_velocity
+
+    def all(
+        self,
+        counts: dict[str, int],
+        roles: dict[str, str],
+        total: int,
+        progress: ProgressCallback | None,
+    ) -> int:
+        """Read every message of ``roles``' topics; the number read."""
+        done = 0
+        imu_topic, pose_topic = self.topics.imu, self.topics.ground_truth_pose
+        velocity_topic = self.topics.ground_truth_velocity
+        if self.raw_reader is None:
+            for message in self.raw_messages_decoded(roles):
+                counts[message.topic] += 1
+                done += 1
+                if progress is not None and done % 4096 == 0:
+                    progress(done, total)
+                self.generic(message, roles[message.topic], None)
+        else:
+            decode = self.raw_reader.decode
+            collector = self.collector
+            for topic, msgtype, log_time, raw in self.raw_reader.raw_messages(list(roles)):
+                counts[topic] += 1
+                done += 1
+                if progress is not None and done % 4096 == 0:
+                    progress(done, total)
+                if topic == imu_topic:
+                    fast = fastdecode.imu(raw, MAX_GYRO, MAX_ACCEL)
+                    if fast is not None:
+                        collector.imu(topic, fast[0], fast[1])
+                        if collector.full:
+                            self.release()
+                        continue
+                elif self.batch_truth and topic == pose_topic:
+                    self.pose(topic, msgtype, log_time, raw)
+                    continue
+                elif self.batch_truth and topic == velocity_topic:
+                    self.velocity(topic, msgtype, log_time, raw)
+                    continue
+                self.generic(decode(topic, msgtype, log_time, raw), roles[topic], raw)
+        if self.batcher is not None:
+            self.collector.truths(self.batcher.complete(final=True))
+        elif pose_topic is not None:
+            self.feed.events(pose_topic, self.inputs.finish(), None)
+        return done
+
+    def raw_messages_decoded(self, roles: dict[str, str]) -> Iterator[RawMessage]:
+        return self.reader.messages(list(roles))
+
+    def generic(self, message: RawMessage, role: str, raw: bytes | None) -> None:
         try:
-            self._handle(item)
-            if isinstance(item.event, (ImuSample, LandmarkFrame)):
-                self._check_finite(item)
+            events = self.inputs.events(message, role)
         except LogError as err:
-            raise LogError(f"{self.path}: topic {item.topic}: {err}") from err
-        except LislamError as err:
-            raise type(err)(
-                f"{self.path}: topic {item.topic}: at {_fmt(item.stamp_ns)}: {err}"
-            ) from err
+            raise LogError(f"{self.path}: topic {message.topic}: {err}") from err
+        self.feed.events(message.topic, events, raw)
+        if self.collector.full:
+            self.release()
 
-    def _check_finite(self, item: _Queued) -> None:
-        """Refuse a non-finite estimate (absurd inputs): never write garbage."""
-        if not self.estimator.started:
-            return
-        s = self.estimator.state
-        total = float(s.R.sum() + s.v.sum() + s.x.sum() + s.p.sum())
-        if not math.isfinite(total):
-            raise LogError(
-                f"at {format_stamp(item.stamp_ns)}: the estimate is no longer finite after this "
-                f"{'IMU sample' if isinstance(item.event, ImuSample) else 'landmark frame'} "
-                "(absurd input values?); nothing written"
-            )
+    def release(self) -> None:
+        if self.batcher is not None:
+            self.collector.truths(self.batcher.complete())
+        self.feed.process(self.collector.release())
 
-    def _handle(self, item: _Queued) -> None:
-        ev = item.event
-        if isinstance(ev, ImuSample):
-            self._imu(ev)
-        elif isinstance(ev, LandmarkFrame):
-            self._frame(ev)
-        elif isinstance(ev, _Copy):
-            self.writer.write(
-                item.topic, schemas.normalize_msgtype(ev.msgtype), ev.msg, item.stamp_ns
-            )
-        elif isinstance(ev, LandmarkMap):
-            self.true_map = ev
-        elif isinstance(ev, TruthState):
-            self._truth(ev)
+    def pose(self, topic: str, msgtype: str, log_time: int, raw: bytes) -> None:
+        fast = fastdecode.pose_stamped(raw)
+        if fast is None:  # decode it generically: the error, or its values
+            assert self.raw_reader is not None
+            message = self.raw_reader.decode(topic, msgtype, log_time, raw)
+            try:
+                (pose,) = body_poses_from_msg(msgtype, message.msg)
+            except LogError as err:
+                raise LogError(f"{self.path}: topic {topic}: {err}") from err
+            stamp = pose.stamp_ns
+            values = (*pose.position.tolist(), *so3.to_quaternion_xyzw(pose.rotation).tolist())
+            fast = stamp, tuple(values)
+        stamp, values = fast
+        batcher = self.batcher
+        if batcher is None:
+            batcher = self.batcher = self.inputs.pose_batcher(stamp)
+        batcher.add_pose(stamp, values)
+        self.collector.copy(topic, stamp, schemas.POSE_STAMPED, raw)
+        first = batcher.first_pending_ns
+        if batcher.pending >= 64 or (first is not None and stamp - first > self.window_ns // 4):
+            self.collector.truths(batcher.complete())
+        if self.collector.full:
+            self.release()
 
-    def _imu(self, sample: ImuSample) -> None:
-        if self.first_ns is None:
-            self.first_ns = sample.stamp_ns
-        self.last_ns = sample.stamp_ns
-        state = self.estimator.on_imu(sample)
-        frame = self.config.map_frame
-        child = self.imu_frame or "imu"
-        # pre-serialised CDR (cdr.py: the bytes of messages.*_msg, without the objects)
-        pose = cdr.pose_bytes(state.R, state.x)
-        stamp = state.stamp_ns
-        self.writer.write_raw(
-            POSE_TOPIC,
-            schemas.POSE_STAMPED,
-            cdr.pose_stamped(stamp, frame, state.R, state.x, pose),
-            stamp,
-        )
-        odometry = cdr.odometry(
-            stamp, frame, child, state.R, state.x, state.R.T @ state.v, sample.gyro, pose
-        )
-        self.writer.write_raw(ODOMETRY_TOPIC, schemas.ODOMETRY, odometry, stamp)
-
-    def _frame(self, frame: LandmarkFrame) -> None:
-        correction = self.estimator.on_frame(frame)
-        if correction is None:
-            return
-        state = self.estimator.state
-        self.writer.write_raw(
-            LANDMARKS_TOPIC,
-            schemas.LANDMARK_ARRAY,
-            cdr.landmark_array(state.stamp_ns, self.config.map_frame, state.ids, state.p),
-            state.stamp_ns,
-        )
-        self.writer.write(
-            INNOVATION_TOPIC,
-            schemas.INNOVATION,
-            innovation_msg(correction, self.config.map_frame),
-            state.stamp_ns,
-        )
-
-    def _truth(self, truth: TruthState) -> None:
-        world = self.config.map_frame
-        stamp = truth.stamp_ns
-        self.writer.write_raw(
-            TRUTH_POSE_TOPIC,
-            schemas.POSE_STAMPED,
-            cdr.pose_stamped(stamp, world, truth.R, truth.x),
-            stamp,
-        )
-        self.writer.write_raw(
-            TRUTH_VELOCITY_TOPIC,
-            schemas.VECTOR3_STAMPED,
-            cdr.vector3_stamped(stamp, world, truth.v),
-            stamp,
-        )
-        if not self.estimator.started or stamp < self.estimator.state.stamp_ns:
-            return
-        state = self.estimator.state_at(stamp)
-        self._record(instant_errors(truth, state, self.true_map, self.config.observer))
-
-    def _record(self, e: InstantErrors) -> None:
-        self.err_samples += 1
-        self.err_sq[0] += e.reduced_attitude**2
-        self.err_sq[1] += e.body_velocity**2
-        self.err_sq[2] += float(e.landmark_errors @ e.landmark_errors)
-        self.err_lm_count += len(e.landmark_errors)
-        self.last_errors = e
-        self.writer.write_raw(
-            ERRORS_TOPIC,
-            schemas.OBSERVER_ERRORS,
-            cdr.observer_errors(
-                e.stamp_ns,
-                self.config.map_frame,
-                reduced_attitude_error=e.reduced_attitude,
-                body_velocity_error=e.body_velocity,
-                landmark_ids=e.landmark_ids,
-                landmark_errors=e.landmark_errors,
-                max_landmark_error=e.max_landmark,
-                lyapunov=e.lyapunov,
-                roll_error=e.roll,
-                pitch_error=e.pitch,
-                yaw_error=e.yaw,
-                position_error=e.position,
-            ),
-            e.stamp_ns,
-        )
-
-    def summary(self) -> ErrorSummary | None:
-        if self.last_errors is None:
-            return None
-        n = self.err_samples
-        return ErrorSummary(
-            samples=n,
-            final=self.last_errors,
-            rms_reduced_attitude=math.sqrt(self.err_sq[0] / n),
-            rms_body_velocity=math.sqrt(self.err_sq[1] / n),
-            rms_landmark=math.sqrt(self.err_sq[2] / max(self.err_lm_count, 1)),
-        )
+    def velocity(self, topic: str, msgtype: str, log_time: int, raw: bytes) -> None:
+        fast = fastdecode.vector3_stamped(raw)
+        if fast is None:
+            assert self.raw_reader is not None
+            message = self.raw_reader.decode(topic, msgtype, log_time, raw)
+            try:
+                v = messages.velocity_from_msg(message.msg)
+            except LogError as err:
+                raise LogError(f"{self.path}: topic {topic}: {err}") from err
+            fast = v.stamp_ns, (float(v.velocity[0]), float(v.velocity[1]), float(v.velocity[2]))
+        stamp, vector = fast
+        if self.batcher is None:
+            self.batcher = self.inputs.pose_batcher(stamp)
+        self.batcher.add_velocity(stamp, vector)
+        self.collector.copy(topic, stamp, schemas.normalize_msgtype(msgtype), raw)
+        if self.collector.full:
+            self.release()
 
 
 def run_log(
@@ -545,49 +542,35 @@ def run_log(
         total = sum(infos[t].count for t in roles)
         warnings: list[str] = []
         with McapLogWriter(out, force=force, inputs=(input_path,)) as writer:
-            run = _Run(config, writer, input_path, imu_frame)
-            run.true_map = true_map
+            run = BlockRun(config, writer, imu_frame, true_map)
+            collector = Collector(
+                int(config.reorder_window * 1e9),
+                str(input_path),
+                topics.imu,
+                runblocks.BLOCK_EVENTS,
+            )
+            feed = _Feed(inputs, collector, run, input_path)
             counts = dict.fromkeys(roles, 0)
-            reorder = _Reorder(int(config.reorder_window * 1e9), input_path)
-            seq = 0
-            done = 0
-
-            def push(topic: str, events: list[tuple[int, int, object]]) -> None:
-                nonlocal seq
-                for stamp, order, event in events:
-                    for ready in reorder.push(_Queued(stamp, order, seq, topic, event)):
-                        run.handle(ready)
-                    seq += 1
-
-            for raw in reader.messages(list(roles)):
-                role = roles[raw.topic]
-                counts[raw.topic] += 1
-                try:
-                    events = inputs.events(raw, role)
-                except LogError as err:
-                    raise LogError(f"{input_path}: topic {raw.topic}: {err}") from err
-                push(raw.topic, events)
-                done += 1
-                if progress is not None and done % 2000 == 0:
-                    progress(done, total)
-            if topics.ground_truth_pose is not None:
-                push(topics.ground_truth_pose, inputs.finish())
-            for ready in reorder.flush():
-                run.handle(ready)
+            raw_reader = reader if isinstance(reader, LogReader) and reader.cdr else None
+            read = _Read(reader, inputs, feed, raw_reader, topics, infos, input_path)
+            done = read.all(counts, roles, total, progress)
+            feed.process(collector.release(final=True))
             if progress is not None:
                 progress(done, total)
-            if not run.estimator.started:
+            est = run.estimator
+            if not est.started:
                 raise LogError(f"{input_path}: topic {topics.imu}: no IMU message")
-            if run.estimator.counts().frames == 0:
+            if est.frames == 0:
                 raise LogError(f"{input_path}: topic {topics.landmarks}: no landmark frame")
-            if topics.ground_truth_pose is not None and inputs.truth_without_velocity > 2:
+            without = inputs.truth_without_velocity + read.without_velocity
+            if topics.ground_truth_pose is not None and without > 2:
                 warnings.append(
-                    f"{inputs.truth_without_velocity} ground-truth poses had no velocity "
+                    f"{without} ground-truth poses had no velocity "
                     "(no velocity at their stamp, or a gap): no errors at their stamps"
                 )
-            if reorder.late_truth:
+            if collector.late_truth:
                 warnings.append(
-                    f"{reorder.late_truth} ground-truth samples completed after the reorder "
+                    f"{collector.late_truth} ground-truth samples completed after the reorder "
                     "window passed them: no errors at their stamps"
                 )
             partial: dict[str, str] = {}
@@ -608,7 +591,10 @@ def run_log(
                     "imu_frame": imu_frame,
                 },
             )
-    est = run.estimator.counts()
+    samples, last, rms_att, rms_vel, rms_lm = run.summary_values()
+    summary = None
+    if last is not None:
+        summary = ErrorSummary(samples, last, rms_att, rms_vel, rms_lm)
     return RunResult(
         input_path=input_path,
         output_path=out,
@@ -616,9 +602,9 @@ def run_log(
         start_ns=run.first_ns or 0,
         end_ns=run.last_ns or 0,
         message_counts=counts,
-        frames_before_imu=est.frames_before_imu,
-        landmarks=est.landmarks,
-        errors=run.summary(),
+        frames_before_imu=run.estimator.frames_before_imu,
+        landmarks=run.estimator.landmarks,
+        errors=summary,
         warnings=tuple(warnings),
         partial=partial.get("partial_reason"),
     )

@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from typer.testing import CliRunner
 
-from lislam_cli import cli, estimator, pipeline, schemas
+from lislam_cli import cli, estimator, pipeline, runblocks, schemas
 from lislam_cli import messages as m
 from lislam_cli.cli import app
 from lislam_cli.events import ImuSample
@@ -377,7 +377,9 @@ def test_landmark_jumping_100_m_is_gated(tmp_path: Path) -> None:
 
 
 def test_non_finite_estimate_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Whatever the cause, a NaN estimate stops the run before anything is written."""
+    """Whatever the cause, a NaN estimate stops the run before anything is written
+    (the numpy reference here, whose steps can be poisoned; the compiled backend's own
+    check is tested in tests/test_blockcore.py)."""
     log = make_log(tmp_path / "nan.mcap")
     real = estimator.Estimator.on_imu
 
@@ -388,7 +390,11 @@ def test_non_finite_estimate_is_refused(tmp_path: Path, monkeypatch: pytest.Monk
         return state
 
     monkeypatch.setattr(estimator.Estimator, "on_imu", poisoned)
-    expect_failure(log, 3, ("nan.mcap", "/imu", "no longer finite", "t=2.000000000"))
+    config = tmp_path / "numpy.yaml"
+    config.write_text("backend: numpy\n")
+    expect_failure(
+        log, 3, ("nan.mcap", "/imu", "no longer finite", "t=2.000000000"), ("-c", str(config))
+    )
 
 
 # -- configuration ------------------------------------------------------------------------
@@ -451,19 +457,20 @@ def test_interrupt_and_crash_mid_run_leave_nothing(
 ) -> None:
     log = make_log(tmp_path / "a.mcap")
     out = tmp_path / "out.mcap"
-    real = pipeline._Run.handle
+    monkeypatch.setattr(runblocks, "BLOCK_EVENTS", 64)  # several blocks
+    real = runblocks.BlockRun.process
     calls = {"n": 0}
 
     def fail(exc: BaseException) -> Callable[..., None]:
-        def handle(self: Any, item: Any) -> None:
+        def process(self: Any, block: Any) -> None:
             calls["n"] += 1
-            if calls["n"] == 200:
+            if calls["n"] == 2:  # the second block: the first one is written already
                 raise exc
-            real(self, item)
+            real(self, block)
 
-        return handle
+        return process
 
-    monkeypatch.setattr(pipeline._Run, "handle", fail(KeyboardInterrupt()))
+    monkeypatch.setattr(runblocks.BlockRun, "process", fail(KeyboardInterrupt()))
     res = run(["run", str(log), "-o", str(out)])
     assert res.exit_code == 130
     assert "interrupted" in res.output
@@ -471,7 +478,7 @@ def test_interrupt_and_crash_mid_run_leave_nothing(
     assert not list(tmp_path.glob(".*.tmp-*"))
 
     calls["n"] = 0
-    monkeypatch.setattr(pipeline._Run, "handle", fail(RuntimeError("boom")))
+    monkeypatch.setattr(runblocks.BlockRun, "process", fail(RuntimeError("boom")))
     monkeypatch.setattr("sys.argv", ["lislam", "run", str(log), "-o", str(out)])
     with pytest.raises(SystemExit) as info:
         cli.main()

@@ -6,35 +6,69 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
+from lislam_cli import runblocks
+from lislam_cli.config import RunConfig
 from lislam_cli.errors import LogError
 from lislam_cli.evaluation import TruthState
 from lislam_cli.events import GroundTruthVelocity
 from lislam_cli.groundtruth import MAX_PENDING_VELOCITIES, BodyPose, TruthAssembler
-from lislam_cli.pipeline import _Queued, _Reorder
+from lislam_cli.pipeline import run_log
+from lislam_cli.runblocks import Collector
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_reorder_releases_everything_older_than_the_window() -> None:
-    r = _Reorder(window_ns=10, path=Path("x.bag"))
+def test_collector_releases_everything_older_than_the_window() -> None:
+    c = Collector(window_ns=10, path="x.bag", imu_topic="/imu", block_events=16)
     released: list[int] = []
     for k in range(2000):
         stamp = 3 * k + (2 if k % 2 else 0)  # slightly out of order, within the window
-        released += [q.stamp_ns for q in r.push(_Queued(stamp, 1, k, "/t", None))]
-        assert len(released) >= k - 5  # at most a window's worth is held back
-    released += [q.stamp_ns for q in r.flush()]
+        c.imu("/imu", stamp, (0.0,) * 6)
+        if c.full:
+            released += c.release().imu_stamps.tolist()
+        assert len(released) >= k - 16 - 5  # at most a block and a window are held back
+    released += c.release(final=True).imu_stamps.tolist()
     assert released == sorted(released)
     assert len(released) == 2000
 
 
-def test_reorder_rejects_inputs_older_than_released_but_skips_late_truth() -> None:
-    r = _Reorder(window_ns=10, path=Path("x.bag"))
-    list(r.push(_Queued(100, 1, 0, "/imu", None)))
-    list(r.push(_Queued(200, 1, 1, "/imu", None)))  # releases 100
-    truth = TruthState(50, np.eye(3), np.zeros(3), np.zeros(3))
-    assert list(r.push(_Queued(50, 2, 2, "/gt", truth))) == []
-    assert r.late_truth == 1
+def test_collector_rejects_inputs_older_than_the_window_but_skips_late_truth() -> None:
+    c = Collector(window_ns=10, path="x.bag", imu_topic="/imu")
+    c.imu("/imu", 100, (0.0,) * 6)
+    c.imu("/imu", 200, (0.0,) * 6)
+    c.imu("/imu", 195, (0.0,) * 6)  # within the window
+    c.truth("/gt", TruthState(50, np.eye(3), np.zeros(3), np.zeros(3)))
+    assert c.late_truth == 1
     with pytest.raises(LogError, match=r"x\.bag: topic /imu: stamp 0\.000000050 goes back"):
-        list(r.push(_Queued(50, 1, 3, "/imu", None)))
+        c.imu("/imu", 50, (0.0,) * 6)
+    block = c.release(final=True)
+    assert block.imu_stamps.tolist() == [100, 195, 200]
+    assert len(block.truths) == 0
+
+
+def _messages(path: Path) -> list[tuple[str, int, bytes]]:
+    with path.open("rb") as f:
+        return [
+            (c.topic, m.log_time, m.data)
+            for _, c, m in make_reader(f).iter_messages(log_time_order=True)
+        ]
+
+
+def test_block_size_does_not_change_the_output(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    log = ROOT / "sample_logs" / "figure8.mcap"
+    big = run_log(log, tmp_path / "big.mcap", RunConfig())
+    monkeypatch.setattr(runblocks, "BLOCK_EVENTS", 997)
+    small = run_log(log, tmp_path / "small.mcap", RunConfig())
+    assert _messages(tmp_path / "big.mcap") == _messages(tmp_path / "small.mcap")
+    assert big.errors is not None
+    assert small.errors is not None
+    # the sums of squares are added per block: equal to rounding
+    assert big.errors.rms_reduced_attitude == pytest.approx(small.errors.rms_reduced_attitude)
+    assert big.errors.rms_landmark == pytest.approx(small.errors.rms_landmark, rel=1e-12)
 
 
 def test_velocities_without_poses_stay_bounded() -> None:

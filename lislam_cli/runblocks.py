@@ -1,0 +1,391 @@
+"""``lislam run``'s core: events collected into blocks, estimated and written per block.
+
+:class:`Collector` holds the converted inputs by kind. An input may arrive out of stamp
+order by at most the reorder window (older than the newest stamp seen minus the window
+is an error; a late ground-truth sample is skipped and counted). Once a block's worth is
+held, everything older than ``newest - window`` is released in stamp order (at equal
+stamps: true map, IMU, ground truth, landmark frame — each stream by arrival), so no
+later input can precede a released one. Memory is bounded by the block size.
+
+:class:`BlockRun` runs :class:`blockcore.BlockEstimator` over a released block, computes
+the errors against the truth (:mod:`blockerrors`) and writes every output topic of the
+block at once (:mod:`cdrbatch`), as ``pipeline``'s docstring lists them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import cdr, cdrbatch, schemas
+from .blockcore import Block, BlockEstimator, BlockResult
+from .blockerrors import BlockErrors, block_errors
+from .config import RunConfig
+from .errors import LogError
+from .evaluation import InstantErrors, TruthState
+from .events import LandmarkFrame, LandmarkMap
+from .innovation import INNOVATION_TOPIC, innovation_bytes
+from .logwrite import McapLogWriter
+from .truthbatch import TruthArrays
+
+__all__ = ["BlockRun", "Collector", "Released"]
+
+Array = NDArray[np.float64]
+
+POSE_TOPIC = "/lislam/pose"
+ODOMETRY_TOPIC = "/lislam/odometry"
+LANDMARKS_TOPIC = "/lislam/landmarks"
+ERRORS_TOPIC = "/lislam/errors"
+TRUTH_POSE_TOPIC = "/lislam/groundtruth/pose"
+TRUTH_VELOCITY_TOPIC = "/lislam/groundtruth/velocity"
+
+BLOCK_EVENTS = 8192  # inputs per block (memory: a few MB)
+_MAX_LANDMARK_VALUES = 1_000_000  # truths x map landmarks per error batch (memory)
+
+
+def _fmt(stamp_ns: int) -> str:
+    return f"{stamp_ns // 10**9}.{stamp_ns % 10**9:09d}"
+
+
+@dataclass
+class Released:
+    """One block of inputs in stamp order, by kind."""
+
+    imu_topic: str
+    imu_stamps: NDArray[np.int64]
+    imu_values: Array  # (k, 6): gyro, accel
+    frames: list[tuple[str, LandmarkFrame]]
+    truths: TruthArrays
+    maps: list[tuple[int, LandmarkMap]]
+    copies: list[tuple[int, str, str, bytes]]  # stamp, topic, type, CDR
+
+
+@dataclass
+class Collector:
+    """Inputs waiting for their block (see the module docstring)."""
+
+    window_ns: int
+    path: str
+    imu_topic: str
+    block_events: int = BLOCK_EVENTS
+    late_truth: int = 0
+    _newest: int = -(2**63)
+    _seq: int = 0
+    _count: int = 0
+    _imu_t: list[int] = field(default_factory=list)
+    _imu_v: list[Sequence[float]] = field(default_factory=list)
+    _frames: list[tuple[int, int, str, LandmarkFrame]] = field(default_factory=list)
+    _truths: list[tuple[NDArray[np.int64], NDArray[np.int64], TruthArrays]] = field(
+        default_factory=list
+    )  # chunks: stamps, arrival numbers, values
+    _maps: list[tuple[int, int, LandmarkMap]] = field(default_factory=list)
+    _copies: list[tuple[int, int, str, str, bytes]] = field(default_factory=list)
+
+    def _accept(self, stamp: int, topic: str) -> int:
+        oldest = self._newest - self.window_ns
+        if stamp < oldest:
+            late = (self._newest - stamp) * 1e-9
+            raise LogError(
+                f"{self.path}: topic {topic}: stamp {_fmt(stamp)} goes back {late:.6f} s, "
+                f"more than the reorder window {self.window_ns * 1e-9:g} s"
+            )
+        self._newest = max(self._newest, stamp)
+        self._seq += 1
+        self._count += 1
+        return self._seq
+
+    def imu(self, topic: str, stamp: int, values: Sequence[float]) -> None:
+        """An IMU sample: gyro and accel (6 values)."""
+        self._accept(stamp, topic)
+        self._imu_t.append(stamp)
+        self._imu_v.append(values)
+
+    def frame(self, topic: str, frame: LandmarkFrame) -> None:
+        seq = self._accept(frame.stamp_ns, topic)
+        self._frames.append((frame.stamp_ns, seq, topic, frame))
+
+    def truth(self, topic: str, truth: TruthState) -> None:
+        one = TruthArrays(np.array([truth.stamp_ns]), truth.R[None], truth.v[None], truth.x[None])
+        self.truths(one)
+
+    def truths(self, truths: TruthArrays) -> None:
+        """Truth samples; those older than the window (completed late) are skipped."""
+        if not len(truths):
+            return
+        late = truths.stamps < self._newest - self.window_ns
+        if late.any():
+            self.late_truth += int(late.sum())
+            keep = ~late
+            truths = TruthArrays(
+                truths.stamps[keep], truths.R[keep], truths.v[keep], truths.x[keep]
+            )
+        k = len(truths)
+        if k == 0:
+            return
+        self._newest = max(self._newest, int(truths.stamps.max()))
+        seqs = np.arange(self._seq + 1, self._seq + 1 + k, dtype=np.int64)
+        self._seq += k
+        self._count += k
+        self._truths.append((truths.stamps, seqs, truths))
+
+    def true_map(self, topic: str, stamp: int, landmarks: LandmarkMap) -> None:
+        seq = self._accept(stamp, topic)
+        self._maps.append((stamp, seq, landmarks))
+
+    def copy(self, topic: str, stamp: int, msgtype: str, data: bytes) -> None:
+        seq = self._accept(stamp, topic)
+        self._copies.append((stamp, seq, topic, msgtype, data))
+
+    @property
+    def full(self) -> bool:
+        return self._count >= self.block_events
+
+    def release(self, final: bool = False) -> Released:
+        """Everything older than ``newest - window`` (everything when ``final``)."""
+        bound = 2**63 - 1 if final else self._newest - self.window_ns
+        stamps = np.array(self._imu_t, dtype=np.int64)
+        take = stamps < bound
+        order = np.argsort(stamps[take], kind="stable")
+        values = np.array(self._imu_v, dtype=np.float64).reshape(-1, 6)
+        imu_stamps, imu_values = stamps[take][order], values[take][order]
+        keep = ~take
+        self._imu_t = stamps[keep].tolist()
+        self._imu_v = [tuple(row) for row in values[keep].tolist()]
+
+        frames = [(e[2], e[3]) for e in _split(self._frames, bound)]
+        truths = self._release_truths(bound)
+        maps = [(e[0], e[2]) for e in _split(self._maps, bound)]
+        copies = [(e[0], e[2], e[3], e[4]) for e in _split(self._copies, bound)]
+        self._count = len(self._imu_t) + len(self._frames) + len(self._maps)
+        self._count += len(self._copies) + sum(len(c[0]) for c in self._truths)
+        return Released(self.imu_topic, imu_stamps, imu_values, frames, truths, maps, copies)
+
+    def _release_truths(self, bound: int) -> TruthArrays:
+        if not self._truths:
+            return TruthArrays.empty()
+        stamps = np.concatenate([c[0] for c in self._truths])
+        seqs = np.concatenate([c[1] for c in self._truths])
+        R = np.concatenate([c[2].R for c in self._truths])
+        v = np.concatenate([c[2].v for c in self._truths])
+        x = np.concatenate([c[2].x for c in self._truths])
+        take = stamps < bound
+        rest = ~take
+        self._truths = []
+        if rest.any():
+            self._truths = [
+                (stamps[rest], seqs[rest], TruthArrays(stamps[rest], R[rest], v[rest], x[rest]))
+            ]
+        order = np.lexsort((seqs[take], stamps[take]))
+        return TruthArrays(stamps[take][order], R[take][order], v[take][order], x[take][order])
+
+
+T = TypeVar("T", bound=tuple[Any, ...])
+
+
+def _split(items: list[T], bound: int) -> list[T]:
+    """Remove and return the items stamped before ``bound``, in (stamp, arrival) order."""
+    out = sorted((e for e in items if e[0] < bound), key=lambda e: (e[0], e[1]))
+    items[:] = [e for e in items if e[0] >= bound]
+    return out
+
+
+@dataclass
+class _Totals:
+    samples: int = 0
+    sq: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    landmarks: int = 0
+    last: InstantErrors | None = None
+
+
+class BlockRun:
+    """Estimation, errors and output of one run, block after block."""
+
+    def __init__(
+        self,
+        config: RunConfig,
+        writer: McapLogWriter,
+        imu_frame: str,
+        true_map: LandmarkMap | None,
+    ) -> None:
+        self.config = config
+        self.writer = writer
+        self.imu_frame = imu_frame
+        self.true_map = true_map
+        self.estimator = BlockEstimator(config.observer, config.initial, config.backend)
+        self.first_ns: int | None = None
+        self.last_ns: int | None = None
+        self.totals = _Totals()
+
+    def process(self, block: Released) -> None:
+        """Estimate, evaluate and write one released block."""
+        frames = tuple(f for _, f in block.frames)
+        truths = block.truths
+        q_stamps = truths.stamps
+        g = block.imu_values
+        merged = Block.merge(block.imu_stamps, g[:, :3], g[:, 3:], q_stamps, frames)
+        result = self.estimator.run(merged)
+        if len(block.imu_stamps):
+            if self.first_ns is None:
+                self.first_ns = int(block.imu_stamps[0])
+            self.last_ns = int(block.imu_stamps[-1])
+        self._write_copies(block.copies)
+        self._write_imu(block, result)
+        self._write_frames(result)
+        if len(truths):
+            self._write_truths(block, result, q_stamps)
+        self.writer.flush()
+
+    def _write_copies(self, copies: list[tuple[int, str, str, bytes]]) -> None:
+        """The copied input messages, one batch per topic."""
+        by_topic: dict[str, list[tuple[int, str, bytes]]] = {}
+        for stamp, topic, msgtype, data in copies:
+            by_topic.setdefault(topic, []).append((stamp, msgtype, data))
+        for topic, items in by_topic.items():
+            stamps = np.array([i[0] for i in items], dtype=np.int64)
+            sizes = np.array([len(i[2]) for i in items], dtype=np.int64)
+            offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+            payload = np.frombuffer(b"".join(i[2] for i in items), dtype=np.uint8)
+            self.writer.write_many_raw(topic, items[0][1], stamps, payload, offsets)
+
+    def _write_imu(self, block: Released, result: BlockResult) -> None:
+        k = len(block.imu_stamps)
+        if k == 0:
+            return
+        frame, child = self.config.map_frame, self.imu_frame or "imu"
+        stamps = block.imu_stamps
+        R, v, x = result.imu_R, result.imu_v, result.imu_x
+        pose = cdrbatch.pose_stamped_rows(stamps, frame, R, x)
+        body_v = np.einsum("kji,kj->ki", R, v)
+        odometry = cdrbatch.odometry_rows(
+            stamps, frame, child, R, x, body_v, block.imu_values[:, :3]
+        )
+        self.writer.write_fixed_raw(POSE_TOPIC, schemas.POSE_STAMPED, stamps, pose)
+        self.writer.write_fixed_raw(ODOMETRY_TOPIC, schemas.ODOMETRY, stamps, odometry)
+
+    def _write_frames(self, result: BlockResult) -> None:
+        frame = self.config.map_frame
+        for f in result.frames:
+            c = f.correction
+            if c is None:
+                continue
+            data = cdr.landmark_array(c.stamp_ns, frame, f.ids, f.p)
+            self.writer.write_raw(LANDMARKS_TOPIC, schemas.LANDMARK_ARRAY, data, c.stamp_ns)
+            self.writer.write_raw(
+                INNOVATION_TOPIC, schemas.INNOVATION, innovation_bytes(c, frame), c.stamp_ns
+            )
+
+    def _write_truths(
+        self, block: Released, result: BlockResult, q_stamps: NDArray[np.int64]
+    ) -> None:
+        world = self.config.map_frame
+        t_R, t_v, t_x = block.truths.R, block.truths.v, block.truths.x
+        rows = cdrbatch.pose_stamped_rows(q_stamps, world, t_R, t_x)
+        self.writer.write_fixed_raw(TRUTH_POSE_TOPIC, schemas.POSE_STAMPED, q_stamps, rows)
+        rows = cdrbatch.vector3_stamped_rows(q_stamps, world, t_v)
+        self.writer.write_fixed_raw(TRUTH_VELOCITY_TOPIC, schemas.VECTOR3_STAMPED, q_stamps, rows)
+        # the true map of each truth: the last one at or before its stamp
+        map_stamps = np.array([s for s, _ in block.maps], dtype=np.int64)
+        which = np.searchsorted(map_stamps, q_stamps, side="right") - 1
+        valid = result.query_valid
+        for group in np.unique(which):
+            sel = np.flatnonzero((which == group) & valid)
+            true_map = self.true_map if group < 0 else block.maps[group][1]
+            if len(sel):
+                self._errors(sel, true_map, t_R, t_v, t_x, q_stamps, result)
+        if len(block.maps):
+            self.true_map = block.maps[-1][1]
+
+    def _errors(
+        self,
+        sel: NDArray[np.intp],
+        true_map: LandmarkMap | None,
+        t_R: Array,
+        t_v: Array,
+        t_x: Array,
+        q_stamps: NDArray[np.int64],
+        result: BlockResult,
+    ) -> None:
+        map_ids = np.zeros(0, np.int64) if true_map is None else true_map.ids
+        map_p = np.zeros((0, 3)) if true_map is None else true_map.positions
+        m_count = len(map_ids)
+        # snapshots of the map: before the block, then after each frame
+        snaps = [result.map_before, *((f.ids, f.p) for f in result.frames)]
+        all_ids = max((s[0] for s in snaps), key=len)
+        row_of = {int(i): r for r, i in enumerate(all_ids.tolist())}
+        rows = np.array([row_of.get(int(i), -1) for i in map_ids], dtype=np.int64)
+        n_snap = np.array([len(s[0]) for s in snaps], dtype=np.int64)
+        width = max(int(n_snap.max()), 1)
+        P = np.zeros((len(snaps), width, 3))
+        for j, (_, p) in enumerate(snaps):
+            P[j, : len(p)] = p
+        zero_init = self.config.observer.landmark_init.value == "zero"
+        step = max(1, _MAX_LANDMARK_VALUES // max(m_count, 1))
+        for lo in range(0, len(sel), step):
+            part = sel[lo : lo + step]
+            s = result.query_frame[part] + 1
+            known = (rows[None, :] >= 0) & (rows[None, :] < n_snap[s][:, None])
+            est_p = np.where(known[:, :, None], P[s][:, np.maximum(rows, 0)], 0.0)
+            mask = np.ones_like(known) if zero_init else known
+            e = block_errors(
+                t_R[part], t_v[part], t_x[part], result.query_R[part], result.query_v[part],
+                result.query_x[part], map_p, est_p, mask, self.config.observer,
+            )  # fmt: skip
+            self._write_errors(q_stamps[part], map_ids, e.landmark, mask, e)
+            tot = self.totals
+            tot.samples += len(part)
+            tot.sq[0] += float(e.reduced_attitude @ e.reduced_attitude)
+            tot.sq[1] += float(e.body_velocity @ e.body_velocity)
+            tot.sq[2] += float(np.sum(e.landmark[mask] ** 2))
+            tot.landmarks += int(mask.sum())
+            j = len(part) - 1
+            tot.last = InstantErrors(
+                stamp_ns=int(q_stamps[part][j]),
+                reduced_attitude=float(e.reduced_attitude[j]),
+                body_velocity=float(e.body_velocity[j]),
+                landmark_ids=map_ids[mask[j]],
+                landmark_errors=e.landmark[j][mask[j]],
+                lyapunov=float(e.lyapunov[j]),
+                roll=float(e.rpy[j, 0]),
+                pitch=float(e.rpy[j, 1]),
+                yaw=float(e.rpy[j, 2]),
+                position=e.position[j].copy(),
+            )
+
+    def _write_errors(
+        self,
+        stamps: NDArray[np.int64],
+        map_ids: NDArray[np.int64],
+        landmark: Array,
+        mask: NDArray[np.bool_],
+        e: BlockErrors,
+    ) -> None:
+        # stamps that share their set of landmarks share one layout
+        keys, inverse = np.unique(mask, axis=0, return_inverse=True)
+        for g, key in enumerate(keys):
+            sel = np.flatnonzero(inverse.reshape(-1) == g)
+            ids = np.broadcast_to(map_ids[key], (len(sel), int(key.sum())))
+            rows = cdrbatch.errors_rows(
+                stamps[sel], self.config.map_frame, reduced_attitude=e.reduced_attitude[sel],
+                body_velocity=e.body_velocity[sel], landmark_ids=ids,
+                landmark_errors=landmark[sel][:, key], lyapunov=e.lyapunov[sel], rpy=e.rpy[sel],
+                position=e.position[sel],
+            )  # fmt: skip
+            self.writer.write_fixed_raw(ERRORS_TOPIC, schemas.OBSERVER_ERRORS, stamps[sel], rows)
+
+    def summary_values(self) -> tuple[int, InstantErrors | None, float, float, float]:
+        t = self.totals
+        if t.last is None:
+            return 0, None, math.nan, math.nan, math.nan
+        n = t.samples
+        return (
+            n,
+            t.last,
+            math.sqrt(t.sq[0] / n),
+            math.sqrt(t.sq[1] / n),
+            math.sqrt(t.sq[2] / max(t.landmarks, 1)),
+        )

@@ -1,0 +1,56 @@
+"""Decoding Imu, PoseStamped and Vector3Stamped from their bytes equals rosbags'."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lislam_cli import cdr, fastdecode, messages, schemas
+from lislam_cli.events import ImuSample
+from lislam_cli.messages import stamp_to_ns
+
+frames = st.text(alphabet="abcxyz_/0123456789", max_size=12)
+
+
+def _cdr(msg: object, msgtype: str) -> bytes:
+    return bytes(schemas.typestore().serialize_cdr(msg, msgtype))
+
+
+@given(seed=st.integers(0, 2**32 - 1), frame=frames, stamp=st.integers(0, cdr.MAX_STAMP_NS))
+@settings(max_examples=50, deadline=None)
+def test_decoders_equal_rosbags(seed: int, frame: str, stamp: int) -> None:
+    rng = np.random.default_rng(seed)
+    g, a = rng.normal(size=(2, 3)) * 10
+    imu = _cdr(messages.imu_to_msg(ImuSample(stamp, g, a, frame)), schemas.IMU)
+    got = fastdecode.imu(imu, 1e3, 1e4)
+    assert got is not None
+    assert got == (stamp, (*g.tolist(), *a.tolist()))
+    R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))
+    x = rng.normal(size=3)
+    pose = _cdr(messages.pose_stamped_msg(stamp, frame, R, x), schemas.POSE_STAMPED)
+    msg: Any = schemas.typestore().deserialize_cdr(pose, schemas.POSE_STAMPED)
+    got_pose = fastdecode.pose_stamped(pose)
+    o, p = msg.pose.orientation, msg.pose.position
+    assert got_pose == (stamp_to_ns(msg.header.stamp), (p.x, p.y, p.z, o.x, o.y, o.z, o.w))
+    vec = _cdr(messages.vector3_stamped_msg(stamp, frame, x), schemas.VECTOR3_STAMPED)
+    assert fastdecode.vector3_stamped(vec) == (stamp, tuple(x.tolist()))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, 2e3])
+def test_unsound_values_are_left_to_the_generic_decoder(bad: float) -> None:
+    imu = _cdr(
+        messages.imu_to_msg(ImuSample(5, np.array([bad, 0, 0]), np.zeros(3), "imu")), schemas.IMU
+    )
+    assert fastdecode.imu(imu, 1e3, 1e4) is None
+    if bad != 2e3:
+        vec = _cdr(
+            messages.vector3_stamped_msg(5, "w", np.array([0, bad, 0])), schemas.VECTOR3_STAMPED
+        )
+        assert fastdecode.vector3_stamped(vec) is None
+    assert fastdecode.imu(imu[:-1], 1e3, 1e4) is None  # truncated
+    assert fastdecode.imu(b"\x00\x00" + imu[2:], 1e3, 1e4) is None  # big-endian header
