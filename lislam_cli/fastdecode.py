@@ -13,7 +13,12 @@ from __future__ import annotations
 import math
 import struct
 
-__all__ = ["imu", "pose_stamped", "vector3_stamped"]
+import numpy as np
+
+from .events import LandmarkFrame
+from .frames import normalize_frame
+
+__all__ = ["imu", "landmark_array", "pose_stamped", "vector3_stamped"]
 
 _CDR_LE = b"\x00\x01\x00\x00"
 _HEAD = struct.Struct("<iII")  # sec, nanosec, frame_id length (with its NUL)
@@ -75,3 +80,36 @@ def vector3_stamped(data: bytes) -> tuple[int, tuple[float, float, float]] | Non
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         return None
     return stamp, (x, y, z)
+
+
+_LANDMARK = np.dtype([("id", "<i8"), ("p", "<f8", (3,))])
+
+
+def landmark_array(data: bytes) -> LandmarkFrame | None:  # noqa: PLR0911
+    """The frame of a ``lislam_msgs/msg/LandmarkArray`` with finite positions and
+    distinct ids (as ``detections.frame_from_msg``), positions in its header's frame."""
+    if len(data) < 20 or data[:4] != _CDR_LE:
+        return None
+    sec, nanosec, length = _HEAD.unpack_from(data, 4)
+    end = 16 + length
+    if length < 1 or end + 4 > len(data) or nanosec >= _NS or data[end - 1] != 0:
+        return None
+    count_at = end + (-(end - 4)) % 4
+    if count_at + 4 > len(data):
+        return None
+    (count,) = struct.unpack_from("<I", data, count_at)
+    start = count_at + 4
+    if count:
+        start += (-(start - 4)) % 8
+    if start + 32 * count != len(data):
+        return None
+    rows = np.frombuffer(data, dtype=_LANDMARK, count=count, offset=start)
+    positions = rows["p"].astype(np.float64)
+    ids = rows["id"].astype(np.int64)
+    if not np.isfinite(positions).all() or len(set(ids.tolist())) != count:
+        return None
+    try:
+        frame_id = data[16 : end - 1].decode()
+    except UnicodeDecodeError:
+        return None
+    return LandmarkFrame(sec * _NS + nanosec, ids, positions, normalize_frame(frame_id))

@@ -32,13 +32,17 @@ from pathlib import Path
 
 import yaml
 
-from . import __version__, runblocks
+from . import __version__
+from . import collector as collecting
+from .chunkread import ChunkRead, chunk_readable
+from .collector import Collector
 from .config import RunConfig
 from .errors import LogError
 from .evaluation import InstantErrors
 from .groundtruth import load_map_file
 from .logread import LogReader, open_log
 from .logwrite import McapLogWriter
+from .mcapchunks import open_chunked
 from .resolve import ResolvedTopics, resolve_topics
 from .runblocks import (
     ERRORS_TOPIC,
@@ -48,7 +52,6 @@ from .runblocks import (
     TRUTH_POSE_TOPIC,
     TRUTH_VELOCITY_TOPIC,
     BlockRun,
-    Collector,
 )
 from .runinputs import Inputs, imu_frame_of, read_static_transforms
 from .runread import Feed, ProgressCallback, Read
@@ -69,6 +72,10 @@ __all__ = [
     "resolve_topics",
     "run_log",
 ]
+
+#: Read indexed MCAP files chunk by chunk (``chunkread``); off: message by message (the
+#: same result; tests compare the two).
+CHUNKED_READ = True
 
 
 @dataclass(frozen=True)
@@ -156,13 +163,25 @@ def run_log(
                 int(config.reorder_window * 1e9),
                 str(input_path),
                 topics.imu,
-                runblocks.BLOCK_EVENTS,
+                collecting.BLOCK_EVENTS,
             )
             feed = Feed(inputs, collector, run, input_path)
             counts = dict.fromkeys(roles, 0)
             raw_reader = reader if isinstance(reader, LogReader) and reader.cdr else None
             read = Read(reader, inputs, feed, raw_reader, topics, infos, input_path)
-            done = read.all(counts, roles, total, progress)
+            chunked = None
+            if raw_reader is not None and raw_reader.format == "mcap" and CHUNKED_READ:
+                types = {t: infos[t].msgtype for t in roles}
+                if chunk_readable(topics, types):
+                    chunked = open_chunked(input_path)
+            if chunked is not None and raw_reader is not None:
+                try:
+                    done = ChunkRead(chunked, raw_reader, read).all(counts, total, progress)
+                finally:
+                    chunked.close()
+            else:
+                done = read.all(counts, roles, total, progress)
+            read.finish()
             feed.process(collector.release(final=True))
             if progress is not None:
                 progress(done, total)

@@ -15,9 +15,7 @@ block at once (:mod:`cdrbatch`), as ``pipeline``'s docstring lists them.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,15 +23,14 @@ from numpy.typing import NDArray
 from . import cdr, cdrbatch, schemas
 from .blockcore import Block, BlockEstimator, BlockResult
 from .blockerrors import BlockErrors, block_errors
+from .collector import CopyBatch, Released
 from .config import RunConfig
-from .errors import LogError
-from .evaluation import InstantErrors, TruthState
-from .events import LandmarkFrame, LandmarkMap
+from .evaluation import InstantErrors
+from .events import LandmarkMap
 from .innovation import INNOVATION_TOPIC, innovation_bytes
 from .logwrite import McapLogWriter
-from .truthbatch import TruthArrays
 
-__all__ = ["BlockRun", "Collector", "Released"]
+__all__ = ["BlockRun"]
 
 Array = NDArray[np.float64]
 
@@ -44,154 +41,11 @@ ERRORS_TOPIC = "/lislam/errors"
 TRUTH_POSE_TOPIC = "/lislam/groundtruth/pose"
 TRUTH_VELOCITY_TOPIC = "/lislam/groundtruth/velocity"
 
-BLOCK_EVENTS = 8192  # inputs per block (memory: a few MB)
 _MAX_LANDMARK_VALUES = 1_000_000  # truths x map landmarks per error batch (memory)
 
 
 def _fmt(stamp_ns: int) -> str:
     return f"{stamp_ns // 10**9}.{stamp_ns % 10**9:09d}"
-
-
-@dataclass
-class Released:
-    """One block of inputs in stamp order, by kind."""
-
-    imu_topic: str
-    imu_stamps: NDArray[np.int64]
-    imu_values: Array  # (k, 6): gyro, accel
-    frames: list[tuple[str, LandmarkFrame]]
-    truths: TruthArrays
-    maps: list[tuple[int, LandmarkMap]]
-    copies: list[tuple[int, str, str, bytes]]  # stamp, topic, type, CDR
-
-
-@dataclass
-class Collector:
-    """Inputs waiting for their block (see the module docstring)."""
-
-    window_ns: int
-    path: str
-    imu_topic: str
-    block_events: int = BLOCK_EVENTS
-    late_truth: int = 0
-    _newest: int = -(2**63)
-    _seq: int = 0
-    _count: int = 0
-    _imu_t: list[int] = field(default_factory=list)
-    _imu_v: list[Sequence[float]] = field(default_factory=list)
-    _frames: list[tuple[int, int, str, LandmarkFrame]] = field(default_factory=list)
-    _truths: list[tuple[NDArray[np.int64], NDArray[np.int64], TruthArrays]] = field(
-        default_factory=list
-    )  # chunks: stamps, arrival numbers, values
-    _maps: list[tuple[int, int, LandmarkMap]] = field(default_factory=list)
-    _copies: list[tuple[int, int, str, str, bytes]] = field(default_factory=list)
-
-    def _accept(self, stamp: int, topic: str) -> int:
-        oldest = self._newest - self.window_ns
-        if stamp < oldest:
-            late = (self._newest - stamp) * 1e-9
-            raise LogError(
-                f"{self.path}: topic {topic}: stamp {_fmt(stamp)} goes back {late:.6f} s, "
-                f"more than the reorder window {self.window_ns * 1e-9:g} s"
-            )
-        self._newest = max(self._newest, stamp)
-        self._seq += 1
-        self._count += 1
-        return self._seq
-
-    def imu(self, topic: str, stamp: int, values: Sequence[float]) -> None:
-        """An IMU sample: gyro and accel (6 values)."""
-        self._accept(stamp, topic)
-        self._imu_t.append(stamp)
-        self._imu_v.append(values)
-
-    def frame(self, topic: str, frame: LandmarkFrame) -> None:
-        seq = self._accept(frame.stamp_ns, topic)
-        self._frames.append((frame.stamp_ns, seq, topic, frame))
-
-    def truth(self, topic: str, truth: TruthState) -> None:
-        one = TruthArrays(np.array([truth.stamp_ns]), truth.R[None], truth.v[None], truth.x[None])
-        self.truths(one)
-
-    def truths(self, truths: TruthArrays) -> None:
-        """Truth samples; those older than the window (completed late) are skipped."""
-        if not len(truths):
-            return
-        late = truths.stamps < self._newest - self.window_ns
-        if late.any():
-            self.late_truth += int(late.sum())
-            keep = ~late
-            truths = TruthArrays(
-                truths.stamps[keep], truths.R[keep], truths.v[keep], truths.x[keep]
-            )
-        k = len(truths)
-        if k == 0:
-            return
-        self._newest = max(self._newest, int(truths.stamps.max()))
-        seqs = np.arange(self._seq + 1, self._seq + 1 + k, dtype=np.int64)
-        self._seq += k
-        self._count += k
-        self._truths.append((truths.stamps, seqs, truths))
-
-    def true_map(self, topic: str, stamp: int, landmarks: LandmarkMap) -> None:
-        seq = self._accept(stamp, topic)
-        self._maps.append((stamp, seq, landmarks))
-
-    def copy(self, topic: str, stamp: int, msgtype: str, data: bytes) -> None:
-        seq = self._accept(stamp, topic)
-        self._copies.append((stamp, seq, topic, msgtype, data))
-
-    @property
-    def full(self) -> bool:
-        return self._count >= self.block_events
-
-    def release(self, final: bool = False) -> Released:
-        """Everything older than ``newest - window`` (everything when ``final``)."""
-        bound = 2**63 - 1 if final else self._newest - self.window_ns
-        stamps = np.array(self._imu_t, dtype=np.int64)
-        take = stamps < bound
-        order = np.argsort(stamps[take], kind="stable")
-        values = np.array(self._imu_v, dtype=np.float64).reshape(-1, 6)
-        imu_stamps, imu_values = stamps[take][order], values[take][order]
-        keep = ~take
-        self._imu_t = stamps[keep].tolist()
-        self._imu_v = [tuple(row) for row in values[keep].tolist()]
-
-        frames = [(e[2], e[3]) for e in _split(self._frames, bound)]
-        truths = self._release_truths(bound)
-        maps = [(e[0], e[2]) for e in _split(self._maps, bound)]
-        copies = [(e[0], e[2], e[3], e[4]) for e in _split(self._copies, bound)]
-        self._count = len(self._imu_t) + len(self._frames) + len(self._maps)
-        self._count += len(self._copies) + sum(len(c[0]) for c in self._truths)
-        return Released(self.imu_topic, imu_stamps, imu_values, frames, truths, maps, copies)
-
-    def _release_truths(self, bound: int) -> TruthArrays:
-        if not self._truths:
-            return TruthArrays.empty()
-        stamps = np.concatenate([c[0] for c in self._truths])
-        seqs = np.concatenate([c[1] for c in self._truths])
-        R = np.concatenate([c[2].R for c in self._truths])
-        v = np.concatenate([c[2].v for c in self._truths])
-        x = np.concatenate([c[2].x for c in self._truths])
-        take = stamps < bound
-        rest = ~take
-        self._truths = []
-        if rest.any():
-            self._truths = [
-                (stamps[rest], seqs[rest], TruthArrays(stamps[rest], R[rest], v[rest], x[rest]))
-            ]
-        order = np.lexsort((seqs[take], stamps[take]))
-        return TruthArrays(stamps[take][order], R[take][order], v[take][order], x[take][order])
-
-
-T = TypeVar("T", bound=tuple[Any, ...])
-
-
-def _split(items: list[T], bound: int) -> list[T]:
-    """Remove and return the items stamped before ``bound``, in (stamp, arrival) order."""
-    out = sorted((e for e in items if e[0] < bound), key=lambda e: (e[0], e[1]))
-    items[:] = [e for e in items if e[0] >= bound]
-    return out
 
 
 @dataclass
@@ -240,17 +94,10 @@ class BlockRun:
             self._write_truths(block, result, q_stamps)
         self.writer.flush()
 
-    def _write_copies(self, copies: list[tuple[int, str, str, bytes]]) -> None:
-        """The copied input messages, one batch per topic."""
-        by_topic: dict[str, list[tuple[int, str, bytes]]] = {}
-        for stamp, topic, msgtype, data in copies:
-            by_topic.setdefault(topic, []).append((stamp, msgtype, data))
-        for topic, items in by_topic.items():
-            stamps = np.array([i[0] for i in items], dtype=np.int64)
-            sizes = np.array([len(i[2]) for i in items], dtype=np.int64)
-            offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-            payload = np.frombuffer(b"".join(i[2] for i in items), dtype=np.uint8)
-            self.writer.write_many_raw(topic, items[0][1], stamps, payload, offsets)
+    def _write_copies(self, copies: list[CopyBatch]) -> None:
+        """The copied input messages, in batches."""
+        for b in copies:
+            self.writer.write_many_raw(b.topic, b.msgtype, b.stamps, b.payload, b.offsets)
 
     def _write_imu(self, block: Released, result: BlockResult) -> None:
         k = len(block.imu_stamps)

@@ -130,13 +130,7 @@ class Inputs:
             _check_bounds(sample.accel, MAX_ACCEL, "IMU linear acceleration", stamp)
             return [(stamp, _IMU, sample)]
         if role == "landmarks":
-            frame = self._frame(raw)
-            far = np.abs(frame.positions).max(axis=1, initial=0.0) > MAX_LANDMARK_RANGE
-            if far.any():
-                raise LogError(
-                    f"landmark position at {format_stamp(frame.stamp_ns)} is absurd (ids "
-                    f"{frame.ids[far].tolist()} beyond {MAX_LANDMARK_RANGE:g} m)"
-                )
+            frame = self.landmark_frame(detections.frame_from_msg(raw.msgtype, raw.msg, self.rules))
             return [(frame.stamp_ns, _FRAME, frame)]
         stamp = _header_stamp(raw, self.path)
         out: list[tuple[int, int, object]] = [(stamp, _TRUTH, Copy(raw.msgtype, raw.msg))]
@@ -161,8 +155,14 @@ class Inputs:
     def truth_without_velocity(self) -> int:
         return self._assembler.without_velocity
 
-    def _frame(self, raw: RawMessage) -> LandmarkFrame:
-        frame = detections.frame_from_msg(raw.msgtype, raw.msg, self.rules)
+    def landmark_frame(self, frame: LandmarkFrame) -> LandmarkFrame:
+        """A detection frame (in its header's frame) in the IMU frame, stamp + offset."""
+        far = np.abs(frame.positions).max(axis=1, initial=0.0) > MAX_LANDMARK_RANGE
+        if far.any():
+            raise LogError(
+                f"landmark position at {format_stamp(frame.stamp_ns)} is absurd (ids "
+                f"{frame.ids[far].tolist()} beyond {MAX_LANDMARK_RANGE:g} m)"
+            )
         frame = LandmarkFrame(
             frame.stamp_ns + self.offset_ns, frame.ids, frame.positions, frame.frame_id
         )

@@ -14,6 +14,7 @@ from typing import Any
 
 from . import fastdecode, messages, schemas, so3
 from .blockcore import IMU, NonFiniteEstimateError
+from .collector import Collector, Released
 from .errors import LislamError, LogError
 from .evaluation import TruthState
 from .events import ImuSample, LandmarkFrame, LandmarkMap
@@ -21,7 +22,7 @@ from .groundtruth import body_poses_from_msg
 from .logread import Log, LogReader, RawMessage, TopicInfo
 from .messages import format_stamp
 from .resolve import ResolvedTopics
-from .runblocks import BlockRun, Collector, Released
+from .runblocks import BlockRun
 from .runinputs import MAX_ACCEL, MAX_GYRO, Copy, Inputs
 from .truthbatch import PoseBatcher
 
@@ -95,6 +96,7 @@ class Read:
         self.collector = feed.collector
         self.raw_reader = raw_reader
         self.topics = topics
+        self.roles = topics.roles()
         self.path = path
         self.window_ns = int(inputs.config.reorder_window * 1e9)
         pose_type = None if topics.ground_truth_pose is None else infos[topics.ground_truth_pose]
@@ -149,11 +151,15 @@ class Read:
                     self.velocity(topic, msgtype, log_time, raw)
                     continue
                 self.generic(decode(topic, msgtype, log_time, raw), roles[topic], raw)
+        return done
+
+    def finish(self) -> None:
+        """The last truth samples, after the last message."""
+        pose_topic = self.topics.ground_truth_pose
         if self.batcher is not None:
             self.collector.truths(self.batcher.complete(final=True))
         elif pose_topic is not None:
             self.feed.events(pose_topic, self.inputs.finish(), None)
-        return done
 
     def raw_messages_decoded(self, roles: dict[str, str]) -> Iterator[RawMessage]:
         return self.reader.messages(list(roles))
@@ -164,8 +170,8 @@ class Read:
         except LogError as err:
             raise LogError(f"{self.path}: topic {message.topic}: {err}") from err
         self.feed.events(message.topic, events, raw)
-        if self.collector.full:
-            self.release()
+        if self.collector.full and not self.collector.prechecked:
+            self.release()  # the chunk reader releases at the end of a chunk
 
     def release(self) -> None:
         if self.batcher is not None:
@@ -193,7 +199,7 @@ class Read:
         first = batcher.first_pending_ns
         if batcher.pending >= 64 or (first is not None and stamp - first > self.window_ns // 4):
             self.collector.truths(batcher.complete())
-        if self.collector.full:
+        if self.collector.full and not self.collector.prechecked:
             self.release()
 
     def velocity(self, topic: str, msgtype: str, log_time: int, raw: bytes) -> None:
@@ -211,5 +217,5 @@ class Read:
             self.batcher = self.inputs.pose_batcher(stamp)
         self.batcher.add_velocity(stamp, vector)
         self.collector.copy(topic, stamp, schemas.normalize_msgtype(msgtype), raw)
-        if self.collector.full:
+        if self.collector.full and not self.collector.prechecked:
             self.release()

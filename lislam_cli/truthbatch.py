@@ -91,6 +91,16 @@ class PoseBatcher:
         self._t.append(stamp_ns)
         self._pose.append(values)
 
+    def add_poses(self, stamps: NDArray[np.int64], values: Array) -> None:
+        """Body poses: rows of ``values`` (k, 7) as :meth:`add_pose`'s."""
+        self._t.extend(stamps.tolist())
+        self._pose.extend(map(tuple, values.tolist()))
+
+    def add_velocities(self, stamps: NDArray[np.int64], values: Array) -> None:
+        """Velocities: rows of ``values`` (k, 3), as :meth:`add_velocity`'s."""
+        for stamp, v in zip(stamps.tolist(), values.tolist(), strict=True):
+            self.add_velocity(stamp, (v[0], v[1], v[2]))
+
     def add_velocity(self, stamp_ns: int, v: tuple[float, float, float]) -> None:
         """The body's world-frame velocity at ``stamp_ns`` (the latest one counts)."""
         self._velocities[stamp_ns] = v

@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from typer.testing import CliRunner
 
-from lislam_cli import cli, estimator, pipeline, runblocks, schemas
+from lislam_cli import cli, collector, estimator, pipeline, runblocks, schemas
 from lislam_cli import messages as m
 from lislam_cli.cli import app
 from lislam_cli.events import ImuSample
@@ -457,7 +457,7 @@ def test_interrupt_and_crash_mid_run_leave_nothing(
 ) -> None:
     log = make_log(tmp_path / "a.mcap")
     out = tmp_path / "out.mcap"
-    monkeypatch.setattr(runblocks, "BLOCK_EVENTS", 64)  # several blocks
+    monkeypatch.setattr(collector, "BLOCK_EVENTS", 64)  # several blocks
     real = runblocks.BlockRun.process
     calls = {"n": 0}
 

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lislam_cli import cdr, fastdecode, messages, schemas
+from lislam_cli.detections import frame_from_msg
 from lislam_cli.events import ImuSample
 from lislam_cli.messages import stamp_to_ns
 
@@ -54,3 +55,27 @@ def test_unsound_values_are_left_to_the_generic_decoder(bad: float) -> None:
         assert fastdecode.vector3_stamped(vec) is None
     assert fastdecode.imu(imu[:-1], 1e3, 1e4) is None  # truncated
     assert fastdecode.imu(b"\x00\x00" + imu[2:], 1e3, 1e4) is None  # big-endian header
+
+
+@given(seed=st.integers(0, 2**32 - 1), frame=frames, m=st.integers(0, 12))
+@settings(max_examples=40, deadline=None)
+def test_landmark_array_equals_the_generic_reader(seed: int, frame: str, m: int) -> None:
+    rng = np.random.default_rng(seed)
+    ids = rng.permutation(10**6)[:m]
+    p = rng.normal(size=(m, 3)) * 5
+    msg = messages.landmarks_to_msg(123_000_000_007, frame, ids, p)
+    data = _cdr(msg, schemas.LANDMARK_ARRAY)
+    got = fastdecode.landmark_array(data)
+    want = frame_from_msg(
+        schemas.LANDMARK_ARRAY, schemas.typestore().deserialize_cdr(data, schemas.LANDMARK_ARRAY)
+    )
+    assert got is not None
+    assert (got.stamp_ns, got.frame_id, got.ids.tolist()) == (
+        want.stamp_ns,
+        want.frame_id,
+        want.ids.tolist(),
+    )
+    assert got.positions.tolist() == want.positions.tolist()
+    if m >= 2:
+        twice = messages.landmarks_to_msg(5, frame, [ids[0], ids[0]], p[:2])
+        assert fastdecode.landmark_array(_cdr(twice, schemas.LANDMARK_ARRAY)) is None

@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from lislam_cli import runblocks
+from lislam_cli import collector
+from lislam_cli.collector import Collector
 from lislam_cli.config import RunConfig
 from lislam_cli.errors import LogError
 from lislam_cli.evaluation import TruthState
 from lislam_cli.events import GroundTruthVelocity
 from lislam_cli.groundtruth import MAX_PENDING_VELOCITIES, BodyPose, TruthAssembler
 from lislam_cli.pipeline import run_log
-from lislam_cli.runblocks import Collector
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -61,7 +61,7 @@ def test_block_size_does_not_change_the_output(
 ) -> None:
     log = ROOT / "sample_logs" / "figure8.mcap"
     big = run_log(log, tmp_path / "big.mcap", RunConfig())
-    monkeypatch.setattr(runblocks, "BLOCK_EVENTS", 997)
+    monkeypatch.setattr(collector, "BLOCK_EVENTS", 997)
     small = run_log(log, tmp_path / "small.mcap", RunConfig())
     assert _messages(tmp_path / "big.mcap") == _messages(tmp_path / "small.mcap")
     assert big.errors is not None
