@@ -26,7 +26,7 @@ def _write(path: Path, times: list[int], chunk_size: int = 200, index: bool = Tr
         b = w.register_channel("/b", "cdr", s)
         for k, t in enumerate(times):
             w.add_message(a if k % 3 else b, t, bytes(range(k % 50)), t)
-        w.finish()
+        w.finish()  # type: ignore[no-untyped-call]
 
 
 def test_chunks_give_every_message_in_log_time_order(tmp_path: Path) -> None:
@@ -70,7 +70,7 @@ def test_overlapping_or_unindexed_files_are_declined(tmp_path: Path) -> None:
         s = w.register_schema("s", "ros2msg", b"")
         c = w.register_channel("/a", "cdr", s)
         w.add_message(c, 1, b"x", 1)
-        w.finish()
+        w.finish()  # type: ignore[no-untyped-call]
     assert open_chunked(plain) is None  # messages outside chunks
     assert open_chunked(tmp_path / "missing.mcap") is None
     junk = tmp_path / "junk.mcap"
