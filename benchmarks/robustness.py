@@ -38,7 +38,7 @@ def modes() -> dict[str, object]:
     paper = load_config(ROOT / "sample_logs" / "paper.yaml").observer
     paper = replace(paper, gravity=ROS_GRAVITY, landmark_init=LandmarkInit.MEASUREMENT)
     default = RunConfig().observer
-    plain = replace(default, bias=BiasSettings(), gate=GateSettings())
+    plain = replace(default, bias=BiasSettings(), gate=GateSettings(), warmup=0.0)
     return {
         "paper (sum form, paper gains)": paper,
         "normalised, no bias": plain,

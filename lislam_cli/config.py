@@ -36,8 +36,11 @@ Array = NDArray[np.float64]
 
 DEFAULT_GAINS = Gains(k_R=2.0, k_v=6.0, k_x=2.0, k_p=4.0)
 # Chosen on semi-real EuRoC logs (benchmarks/robustness.py, docs/robustness.md).
-DEFAULT_BIAS = BiasSettings(k_tilt=0.1, k_map=0.3, k_accel=1.0, gyro_max=0.2, accel_max=0.5)
+DEFAULT_BIAS = BiasSettings(
+    k_tilt=0.1, k_map=0.3, k_accel=1.0, gyro_max=0.2, accel_max=0.5, settle=0.1
+)
 DEFAULT_GATE = GateSettings(factor=5.0, min_distance=0.5, reinit_after=3)
+DEFAULT_WARMUP = 15.0  # [s] landmarks seen before are re-initialised after it
 
 
 @dataclass(frozen=True)
@@ -71,7 +74,7 @@ class RunConfig:
 
     observer: ObserverSettings = field(
         default_factory=lambda: ObserverSettings(
-            DEFAULT_GAINS, ROS_GRAVITY, bias=DEFAULT_BIAS, gate=DEFAULT_GATE
+            DEFAULT_GAINS, ROS_GRAVITY, bias=DEFAULT_BIAS, gate=DEFAULT_GATE, warmup=DEFAULT_WARMUP
         )
     )
     initial: InitialEstimate = field(default_factory=InitialEstimate)
@@ -104,12 +107,14 @@ class RunConfig:
                     "k_accel": obs.bias.k_accel,
                     "gyro_max": obs.bias.gyro_max,
                     "accel_max": obs.bias.accel_max,
+                    "settle": obs.bias.settle,
                 },
                 "gate": {
                     "factor": obs.gate.factor,
                     "min_distance": obs.gate.min_distance,
                     "reinit_after": obs.gate.reinit_after,
                 },
+                "warmup": obs.warmup,
             },
             "initial": {
                 "rotation": [list(r) for r in self.initial.rotation],
@@ -176,7 +181,7 @@ def _gains(data: Mapping[str, Any]) -> Gains:
 
 
 def _bias(data: Mapping[str, Any]) -> BiasSettings:
-    names = ("k_tilt", "k_yaw", "k_map", "k_accel", "gyro_max", "accel_max")
+    names = ("k_tilt", "k_yaw", "k_map", "k_accel", "gyro_max", "accel_max", "settle")
     _check_keys("observer.bias", data, set(names))
     values = {
         n: _number(f"observer.bias.{n}", data.get(n, getattr(DEFAULT_BIAS, n))) for n in names
@@ -204,7 +209,16 @@ def _gate(data: Mapping[str, Any]) -> GateSettings:
 
 
 def _observer(data: Mapping[str, Any]) -> ObserverSettings:
-    allowed = {"gains", "gravity", "form", "landmark_init", "max_correction_dt", "bias", "gate"}
+    allowed = {
+        "gains",
+        "gravity",
+        "form",
+        "landmark_init",
+        "max_correction_dt",
+        "bias",
+        "gate",
+        "warmup",
+    }
     _check_keys("observer", data, allowed)
     gains = _gains(_mapping("observer.gains", data.get("gains", {})))
     gravity = ROS_GRAVITY
@@ -231,7 +245,10 @@ def _observer(data: Mapping[str, Any]) -> ObserverSettings:
     raw_bias, raw_gate = data.get("bias", {}), data.get("gate", {})
     bias = BiasSettings() if raw_bias is False else _bias(_mapping("observer.bias", raw_bias))
     gate = GateSettings() if raw_gate is False else _gate(_mapping("observer.gate", raw_gate))
-    return ObserverSettings(gains, gravity, form, init, max_dt, bias, gate)
+    warmup = _number("observer.warmup", data.get("warmup", DEFAULT_WARMUP))
+    if warmup < 0.0:
+        raise ConfigError(f"config key observer.warmup must be >= 0, got {warmup}")
+    return ObserverSettings(gains, gravity, form, init, max_dt, bias, gate, warmup)
 
 
 def _rotation(data: Any) -> Array:

@@ -70,7 +70,9 @@ class BiasSettings:
     ``k_tilt`` [1/s] integrates the paper's own attitude correction (in the body frame)
     into the gyro bias, ``k_yaw`` [1/s] the map misalignment about gravity, ``k_accel``
     [1/s^2] the mean innovation into the accelerometer bias. The estimates are clamped
-    to ``gyro_max`` [rad/s] and ``accel_max`` [m/s^2] (anti-windup).
+    to ``gyro_max`` [rad/s] and ``accel_max`` [m/s^2] (anti-windup). ``settle`` [m]: a
+    frame whose RMS innovation ``rho`` exceeds it integrates for ``h (settle/rho)^2``
+    only, so the transient of a bad start does not wind the integrators up; 0: off.
     """
 
     k_tilt: float = 0.0
@@ -79,6 +81,7 @@ class BiasSettings:
     k_accel: float = 0.0
     gyro_max: float = 0.2
     accel_max: float = 0.5
+    settle: float = 0.0
 
     @property
     def enabled(self) -> bool:
@@ -100,7 +103,12 @@ class GateSettings:
 
 @dataclass(frozen=True)
 class ObserverSettings:
-    """Everything the observer equations need besides the state."""
+    """Everything the observer equations need besides the state.
+
+    ``warmup`` [s]: landmarks first seen in the first ``warmup`` seconds of corrections
+    (the transient, biases not settled) are provisional and re-initialised from their
+    first measurement after it (``docs/observer.md`` section 5); 0: off.
+    """
 
     gains: Gains
     gravity: Gravity
@@ -109,6 +117,7 @@ class ObserverSettings:
     max_correction_dt: float = 0.1  # [s] cap on h after a gap without frames
     bias: BiasSettings = BiasSettings()
     gate: GateSettings = GateSettings()
+    warmup: float = 0.0  # [s]
 
 
 @dataclass(frozen=True)
@@ -116,7 +125,8 @@ class ObserverState:
     """The observer state ``X^ = (R^, v^, x^, p^_i)`` at ``stamp_ns`` (eq. (10)).
 
     ``ids[j]`` is the landmark id of row ``j`` of ``p`` (shape ``(N, 3)``), in the order
-    the landmarks were discovered.
+    the landmarks were discovered. ``rejected`` (gating) and ``provisional`` (warm-up)
+    are aligned with ``ids``; ``elapsed`` [s] is the sum of the correction durations ``h``.
     """
 
     stamp_ns: int
@@ -128,6 +138,8 @@ class ObserverState:
     b_g: Array = field(default_factory=lambda: np.zeros(3))  # gyro bias [rad/s]
     b_a: Array = field(default_factory=lambda: np.zeros(3))  # accelerometer bias [m/s^2]
     rejected: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    provisional: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=np.bool_))
+    elapsed: float = 0.0
 
     def landmark_index(self) -> dict[int, int]:
         """Map from landmark id to its row in ``p``."""
@@ -212,14 +224,14 @@ def v_z_columns(gains: Gains, m: int, gravity: Gravity) -> tuple[Array, Array]:
 
 
 def _add_landmarks(
-    state: ObserverState, ids: IdArray, positions: Array, init: LandmarkInit
+    state: ObserverState, ids: IdArray, positions: Array, settings: ObserverSettings
 ) -> tuple[ObserverState, IdArray]:
     known = state.landmark_index()
     fresh = [j for j, i in enumerate(ids) if int(i) not in known]
     if not fresh:
         return state, np.zeros(0, dtype=np.int64)
     new_ids = ids[fresh]
-    if init is LandmarkInit.MEASUREMENT:
+    if settings.landmark_init is LandmarkInit.MEASUREMENT:
         new_p = state.x + positions[fresh] @ state.R.T
     else:
         new_p = np.zeros((len(fresh), 3))
@@ -228,8 +240,34 @@ def _add_landmarks(
         ids=np.concatenate([state.ids, new_ids]),
         p=np.concatenate([state.p, new_p]),
         rejected=np.concatenate([_rejected(state), np.zeros(len(fresh), dtype=np.int64)]),
+        provisional=np.concatenate(
+            [_provisional(state), np.full(len(fresh), state.elapsed < settings.warmup)]
+        ),
     )
     return grown, new_ids
+
+
+def _provisional(state: ObserverState) -> NDArray[np.bool_]:
+    if len(state.provisional) == len(state.ids):
+        return state.provisional
+    return np.zeros(len(state.ids), dtype=np.bool_)
+
+
+def _end_warmup(
+    state: ObserverState, rows: NDArray[np.intp], positions: Array, warmup: float
+) -> ObserverState:
+    """After the warm-up, re-initialise provisional landmarks in view: ``p^ = x^ + R^ y``."""
+    if warmup <= 0.0 or state.elapsed < warmup:
+        return state
+    flags = _provisional(state)
+    again = flags[rows]
+    if not np.any(again):
+        return state
+    p = state.p.copy()
+    p[rows[again]] = state.x + positions[again] @ state.R.T
+    flags = flags.copy()
+    flags[rows[again]] = False
+    return replace(state, p=p, provisional=flags)
 
 
 def _rejected(state: ObserverState) -> NDArray[np.int64]:
@@ -283,7 +321,7 @@ def _update_biases(
     state: ObserverState,
     R_new: Array,
     omega: Array,
-    s: Array,
+    r: Array,
     y: Array,
     rows: NDArray[np.intp],
     h: float,
@@ -293,6 +331,11 @@ def _update_biases(
     bias = settings.bias
     if not bias.enabled:
         return state.b_g, state.b_a
+    s = r.sum(axis=0)
+    if bias.settle > 0.0:
+        rho2 = float(np.mean(np.sum(r * r, axis=1)))
+        if rho2 > bias.settle**2:
+            h = h * bias.settle**2 / rho2
     d_body = R_new.T @ settings.gravity.d
     eps = np.zeros(3)
     if bias.k_yaw > 0.0 or bias.k_map > 0.0:
@@ -329,13 +372,16 @@ def correct(
     m_all = len(ids)
     if m_all and len(np.unique(ids)) != m_all:
         raise ObserverError("duplicate landmark ids in one frame")
-    state, new_ids = _add_landmarks(state, ids, positions, settings.landmark_init)
+    state, new_ids = _add_landmarks(state, ids, positions, settings)
     none = np.zeros(0, dtype=np.int64)
     if m_all == 0 or h <= 0.0:
         empty = np.zeros((0, 3))
+        if h > 0.0:
+            state = replace(state, elapsed=state.elapsed + h)
         return state, Correction(state.stamp_ns, ids, empty, np.zeros(3), 0.0, new_ids, none)
     index = state.landmark_index()
     rows = np.fromiter((index[int(i)] for i in ids), dtype=np.intp, count=m_all)
+    state = _end_warmup(state, rows, positions, settings.warmup)
 
     # r_i = R^ y_i - (p^_i - x^) = R^ (y_i - y^_i)
     r_all = positions @ state.R.T - (state.p[rows] - state.x)
@@ -344,7 +390,7 @@ def correct(
     rows, r, y = rows[keep], r_all[keep], positions[keep]
     m = len(rows)
     if m == 0:
-        return state, Correction(
+        return replace(state, elapsed=state.elapsed + h), Correction(
             state.stamp_ns, ids, r_all, np.zeros(3), 0.0, new_ids, rejected_ids
         )
     gains = effective_gains(settings, m)
@@ -359,7 +405,7 @@ def correct(
     w_p = np.zeros_like(state.p)
     w_p[rows] = gains.k_p * r
     R_new = Q @ state.R
-    b_g, b_a = _update_biases(state, R_new, omega, s, y, rows, h, settings)
+    b_g, b_a = _update_biases(state, R_new, omega, r, y, rows, h, settings)
     new = replace(
         state,
         R=R_new,
@@ -368,5 +414,6 @@ def correct(
         p=state.p @ Q.T + w_p @ J.T,
         b_g=b_g,
         b_a=b_a,
+        elapsed=state.elapsed + h,
     )
     return new, Correction(state.stamp_ns, ids, r_all, omega, h, new_ids, rejected_ids)

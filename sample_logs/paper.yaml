@@ -7,6 +7,7 @@ observer:
   gains: {k_R: 2.0, k_v: 2.0, k_x: 1.0, k_p: 4.0}
   bias: false               # the paper estimates no IMU bias (docs/observer.md, section 5)
   gate: false               # ... and gates no innovation
+  warmup: 0                 # ... and never re-initialises a landmark
 initial:
   # R^(0) = exp(0.25 pi a^x), a = (1, 1, 1) (not normalised, as written in Section 5)
   attitude: {rotation_vector: [0.7853981633974483, 0.7853981633974483, 0.7853981633974483]}

@@ -13,7 +13,8 @@ from typer.testing import CliRunner
 
 from lislam_cli import __version__, messages, schemas
 from lislam_cli.cli import EXIT_CODES, app
-from lislam_cli.config import RunConfig, config_from_dict
+from lislam_cli.config import RunConfig, config_from_dict, load_config
+from lislam_cli.errors import ConfigError
 from lislam_cli.events import ImuSample
 from lislam_cli.logwrite import McapLogWriter
 
@@ -158,3 +159,27 @@ def test_readme_config_example_is_the_defaults() -> None:
     cfg = config_from_dict({"observer": data["observer"], "initial": data["initial"]})
     assert cfg.observer == RunConfig().observer
     assert cfg.initial == RunConfig().initial
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("observer:\n  warmup: -1\n", "observer.warmup"),
+        ("observer:\n  warmup: soon\n", "observer.warmup"),
+        ("observer:\n  bias: {settle: -0.1}\n", "observer.bias.settle"),
+    ],
+)
+def test_bad_warmup_and_settle_are_config_errors(text: str, needle: str) -> None:
+    with pytest.raises(ConfigError, match=needle):
+        config_from_dict(yaml.safe_load(text))
+
+
+def test_warmup_and_settle_round_trip_and_paper_has_neither() -> None:
+    cfg = config_from_dict({"observer": {"warmup": 7.5, "bias": {"settle": 0.02}}})
+    assert cfg.observer.warmup == 7.5
+    assert cfg.observer.bias.settle == 0.02
+    again = config_from_dict({"observer": cfg.as_dict()["observer"]})
+    assert again.observer == cfg.observer
+    paper = load_config(ROOT / "sample_logs" / "paper.yaml").observer
+    assert paper.warmup == 0.0
+    assert paper.bias.settle == 0.0

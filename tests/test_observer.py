@@ -345,3 +345,84 @@ def test_misalignment_recovers_a_small_rotation(seed: int, n: int) -> None:
         M = np.sum(yc * yc) * np.eye(3) - yc.T @ yc
         bias = 1e-3 * np.trace(M) / np.linalg.eigvalsh(M)[0]
         assert np.linalg.norm(est - eps) < (bias + 1e-3) * np.linalg.norm(eps)
+
+
+def _bias_step(state: ObserverState, y: np.ndarray, bias: BiasSettings) -> ObserverState:
+    settings_ = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=bias)
+    new, _ = correct(state, state.ids, y, 0.05, settings_)
+    return new
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.01, 1.0))
+def test_settle_scales_the_bias_integrators_by_settle_over_rho_squared(
+    seed: int, settle: float
+) -> None:
+    """Below ``settle`` nothing changes; above, the bias step is ``(settle/rho)^2`` of it."""
+    rng = np.random.default_rng(seed)
+    state, y = _frame_state()
+    state = replace(state, b_g=rng.normal(size=3) * 1e-3, b_a=rng.normal(size=3) * 1e-3)
+    shifted = y + rng.normal(size=y.shape) * rng.uniform(0.001, 2.0)
+    r = shifted @ state.R.T - (state.p - state.x)
+    rho = float(np.sqrt(np.mean(np.sum(r * r, axis=1))))
+    base = BiasSettings(k_tilt=0.3, k_map=0.5, k_accel=2.0, gyro_max=1e9, accel_max=1e9)
+    free = _bias_step(state, shifted, base)
+    held = _bias_step(state, shifted, replace(base, settle=settle))
+    w = min(1.0, (settle / rho) ** 2)
+    for b in ("b_g", "b_a"):
+        step_free = getattr(free, b) - getattr(state, b)
+        step_held = getattr(held, b) - getattr(state, b)
+        assert np.allclose(step_held, w * step_free, rtol=1e-9, atol=1e-15)
+    # the robot state and the map do not depend on it
+    assert np.array_equal(held.R, free.R)
+    assert np.array_equal(held.p, free.p)
+
+
+def _random_frames(
+    rng: np.random.Generator, n_ids: int, frames: int
+) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    out = []
+    for _ in range(frames):
+        ids = np.flatnonzero(rng.random(n_ids) < 0.4).astype(np.int64) + 1
+        out.append((ids, rng.normal(size=(len(ids), 3)) * 3.0, float(rng.uniform(0.0, 0.3))))
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.0, 3.0))
+def test_warmup_reinitialises_each_provisional_landmark_once(seed: int, warmup: float) -> None:
+    """Landmarks first seen before ``warmup`` s of corrections are provisional; the first
+    frame after it that sees one re-initialises it (zero innovation) and clears the flag;
+    later landmarks are never provisional; ``elapsed`` is the sum of the ``h``."""
+    rng = np.random.default_rng(seed)
+    settings_ = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, warmup=warmup)
+    state = initial_state(0, so3.exp(rng.normal(size=3)), rng.normal(size=3), rng.normal(size=3))
+    total = 0.0
+    for ids, y, h in _random_frames(rng, 8, 40):
+        before = state.landmark_index()
+        was = {int(i): bool(state.provisional[j]) for i, j in before.items()}
+        after_warmup = state.elapsed >= warmup
+        state, corr = correct(state, ids, y, h, settings_)
+        total += h
+        assert state.elapsed == pytest.approx(total, abs=1e-12)
+        assert len(state.provisional) == len(state.ids)
+        index = state.landmark_index()
+        for k, i in enumerate(ids.tolist()):
+            flag = bool(state.provisional[index[i]])
+            if i not in before:
+                assert flag == (warmup > 0.0 and not after_warmup)
+            elif was[i] and after_warmup and warmup > 0.0:
+                assert not flag
+                if h > 0.0:
+                    assert np.allclose(corr.innovations[k], 0.0, atol=1e-12)
+            else:
+                assert flag == was[i]
+
+
+def test_warmup_zero_is_the_correction_without_it() -> None:
+    rng = np.random.default_rng(3)
+    on = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, warmup=0.0)
+    state = initial_state(0)
+    for ids, y, h in _random_frames(rng, 6, 30):
+        state, _ = correct(state, ids, y, h, on)
+        assert not np.any(state.provisional)

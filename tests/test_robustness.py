@@ -116,3 +116,24 @@ def test_converged_at_needs_the_error_to_stay_down() -> None:
     back = decay.copy()
     back[1500:] = 0.05
     assert _synthetic(back).converged_at(thr) is None
+
+
+def test_settled_integrators_and_warmup_let_random_bad_attitudes_converge() -> None:
+    """``bias.settle`` and ``warmup`` (docs/robustness.md): random initial attitudes reach
+    tilt < 1 deg within 20 s, where the defaults without them did not."""
+    sim = simulate(Figure8Scenario(duration=25.0, seed=0))
+    events = list(sim.events())
+    rng = np.random.default_rng(12345)
+    before = replace(DEFAULT, bias=replace(DEFAULT.bias, settle=0.0), warmup=0.0)
+    converged = {"default": 0, "before": 0}
+    for _ in range(3):
+        q = rng.normal(size=4)
+        R = so3.from_quaternion_xyzw(q / np.linalg.norm(q))
+        init = InitialEstimate(tuple(tuple(r) for r in R))
+        for name, obs in (("default", DEFAULT), ("before", before)):
+            t = replay(events, sim.true_map, obs, init).converged_at(np.radians(1.0))
+            converged[name] += int(t is not None and t <= 20.0)
+    assert DEFAULT.warmup > 0.0
+    assert DEFAULT.bias.settle > 0.0
+    assert converged["default"] == 3
+    assert converged["before"] < 3
