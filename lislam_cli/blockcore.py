@@ -238,6 +238,8 @@ class _Compiled:
         self.clock = np.zeros(4, dtype=np.int64)
         self.p = np.zeros((16, 3))
         self.rejected = np.zeros(16, dtype=np.int64)
+        self.provisional = np.zeros(16, dtype=np.bool_)
+        self.elapsed = np.zeros(1)  # the sum of the correction durations [s]
         self.ids: list[int] = []
         self.rows: dict[int, int] = {}
 
@@ -257,7 +259,9 @@ class _Compiled:
         p[: len(self.p)] = self.p
         rejected = np.zeros(size, dtype=np.int64)
         rejected[: len(self.rejected)] = self.rejected
-        self.p, self.rejected = p, rejected
+        provisional = np.zeros(size, dtype=np.bool_)
+        provisional[: len(self.provisional)] = self.provisional
+        self.p, self.rejected, self.provisional = p, rejected, provisional
 
     def run(self, block: Block) -> BlockResult:
         n_before = self.n
@@ -280,11 +284,12 @@ class _Compiled:
                 m = len(frame.ids)
                 if started:
                     applied[j] = True
-                    if m and len(np.unique(frame.ids)) != m:
+                    id_list = frame.ids.tolist()
+                    if len(set(id_list)) != m:
                         raise ObserverError("duplicate landmark ids in one frame")
                     rows = np.empty(m, dtype=np.int64)
                     new = np.zeros(m, dtype=np.bool_)
-                    for c, i in enumerate(frame.ids.tolist()):
+                    for c, i in enumerate(id_list):
                         row = self.rows.get(i)
                         if row is None:
                             row = self.rows[i] = len(self.ids)
@@ -312,7 +317,8 @@ class _Compiled:
             np.ascontiguousarray(block.accel, dtype=np.float64).reshape(k, 3),
             block.query_stamps, f_stamps, applied, offsets, det_rows, det_new, det_y,
             n_after, snap_off,
-            self.R, self.v, self.x, self.p, self.b, self.rejected, self.inp, self.clock,
+            self.R, self.v, self.x, self.p, self.b, self.rejected, self.provisional, self.elapsed,
+            self.inp, self.clock,
             self.params, self.d, self.g, self.settings.max_correction_dt,
             out.imu_R, out.imu_v, out.imu_x, out.query_R, out.query_v, out.query_x,
             out.query_valid, out.query_frame, out.r, out.keep, out.has_r, out.omega,

@@ -60,8 +60,8 @@ def block_errors(
     body_true = np.einsum("kji,kj->ki", truth_R, truth_v)
     body_hat = np.einsum("kji,kj->ki", R, v)
     body_v = np.linalg.norm(body_true - body_hat, axis=1)
-    rel_true = np.einsum("kmj,kji->kmi", true_p[None, :, :] - truth_x[:, None, :], truth_R)
-    rel_hat = np.einsum("kmj,kji->kmi", est_p - x[:, None, :], R)
+    rel_true = (true_p[None, :, :] - truth_x[:, None, :]) @ truth_R  # rows R^T (p - x)
+    rel_hat = (est_p - x[:, None, :]) @ R
     lm = np.linalg.norm(rel_true - rel_hat, axis=2)
     lm = np.where(mask, lm, 0.0)
     lyap = _lyapunov(truth_v, truth_x, true_p, v, x, est_p, mask, R_Et, eta, d, g, settings)
@@ -108,7 +108,7 @@ def _lyapunov(
     c0 = np.einsum("kij,kj->ki", R_Et, truth_v) - v - np.einsum("kij,kj->ki", M, vz0)
     # c_i = -(R_E^T (x - p_i) - (x^ - p^_i)) + (R_E^T - I) v_z1
     true_rel = truth_x[:, None, :] - true_p[None, :, :]
-    c = -(np.einsum("kij,kmj->kmi", R_Et, true_rel) - (x[:, None, :] - est_p))
+    c = -(true_rel @ np.swapaxes(R_Et, 1, 2) - (x[:, None, :] - est_p))
     c = c + np.einsum("kij,kj->ki", M, vz1)[:, None, :]
     c = np.where(mask[:, :, None], c, 0.0)
     p_blk = (1.0 + k_v) / (2.0 * a * k_v) + a / (2.0 * nf * k_v)

@@ -367,7 +367,8 @@ P_FORM, P_K_R, P_K_V, P_K_X, P_K_P, P_G = 0, 1, 2, 3, 4, 5  # form: 0 sum, 1 nor
 P_INIT = 6  # 0 measurement (p = x + R y), 1 zero
 P_K_TILT, P_K_YAW, P_K_MAP, P_K_ACCEL, P_GYRO_MAX, P_ACCEL_MAX = 7, 8, 9, 10, 11, 12
 P_GATE_FACTOR, P_GATE_MIN, P_GATE_REINIT = 13, 14, 15
-NPARAMS = 16
+P_WARMUP, P_SETTLE = 16, 17  # observer warm-up [s], bias settle [m]
+NPARAMS = 18
 
 
 def pack_params(settings: ObserverSettings) -> Array:
@@ -375,7 +376,8 @@ def pack_params(settings: ObserverSettings) -> Array:
 
     Layout (``P_*`` indices): form (0 sum, 1 normalised), ``k_R, k_v, k_x, k_p``, gravity
     magnitude ``g``, landmark init (0 measurement, 1 zero), ``k_tilt, k_yaw, k_map,
-    k_accel, gyro_max, accel_max``, gate ``factor, min_distance, reinit_after``. The
+    k_accel, gyro_max, accel_max``, gate ``factor, min_distance, reinit_after``, the
+    warm-up ``warmup`` [s] and the bias ``settle`` [m]. The
     gravity direction ``d`` (``settings.gravity.d``) is the kernel's own argument.
     """
     g, b, gate = settings.gains, settings.bias, settings.gate
@@ -387,6 +389,7 @@ def pack_params(settings: ObserverSettings) -> Array:
             1.0 if settings.landmark_init is LandmarkInit.ZERO else 0.0,
             b.k_tilt, b.k_yaw, b.k_map, b.k_accel, b.gyro_max, b.accel_max,
             gate.factor, gate.min_distance, float(gate.reinit_after),
+            settings.warmup, b.settle,
         ],
         dtype=np.float64,
     )  # fmt: skip
@@ -410,21 +413,36 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
         r_out: Array,
         keep_out: NDArray[np.bool_],
         omega_out: Array,
+        provisional: NDArray[np.bool_],
+        elapsed: Array,
     ) -> tuple[int, float]:
         m_all = rows.shape[0]
         for c in range(3):
             omega_out[c] = 0.0
         # observer._add_landmarks: p = x + R y (or 0) for the landmarks first seen here
         zero_init = params[P_INIT] != 0.0
+        warmup = params[P_WARMUP]
         for j in range(m_all):
             if new[j]:
                 i = rows[j]
                 rejected[i] = 0
+                provisional[i] = elapsed[0] < warmup
                 for c in range(3):
                     Ry = R[c, 0] * y[j, 0] + R[c, 1] * y[j, 1] + R[c, 2] * y[j, 2]
                     p[i, c] = 0.0 if zero_init else x[c] + Ry
         if m_all == 0 or h <= 0.0:
+            if h > 0.0:
+                elapsed[0] += h
             return STATUS_OK, 0.0
+        # observer._end_warmup: provisional landmarks in view, p = x + R y, once
+        if warmup > 0.0 and elapsed[0] >= warmup:
+            for j in range(m_all):
+                i = rows[j]
+                if provisional[i]:
+                    provisional[i] = False
+                    for c in range(3):
+                        Ry = R[c, 0] * y[j, 0] + R[c, 1] * y[j, 1] + R[c, 2] * y[j, 2]
+                        p[i, c] = x[c] + Ry
         # r_i = R y_i - (p_i - x)
         for j in range(m_all):
             i = rows[j]
@@ -461,6 +479,7 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
             if keep_out[j]:
                 m += 1
         if m == 0:
+            elapsed[0] += h
             return STATUS_OK, 0.0
         # observer.effective_gains
         k_R, k_v, k_x, k_p = params[P_K_R], params[P_K_V], params[P_K_X], params[P_K_P]
@@ -519,6 +538,17 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
             params[P_K_TILT], params[P_K_YAW], params[P_K_MAP], params[P_K_ACCEL]
         )  # fmt: skip
         if k_tilt > 0.0 or k_yaw > 0.0 or k_map > 0.0 or k_acc > 0.0:
+            hb = h  # settled: h (settle / rho)^2 while the RMS innovation rho > settle
+            settle = params[P_SETTLE]
+            if settle > 0.0:
+                rho2 = 0.0
+                for j in range(m_all):
+                    if keep_out[j]:
+                        r0, r1, r2 = r_out[j, 0], r_out[j, 1], r_out[j, 2]
+                        rho2 += r0 * r0 + r1 * r1 + r2 * r2
+                rho2 = rho2 / m
+                if rho2 > settle**2:
+                    hb = h * settle**2 / rho2
             db = np.empty(3)  # R_new^T d
             wt = np.empty(3)  # R_new^T omega
             wa = np.empty(3)  # R_new^T s / m
@@ -590,10 +620,10 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
                     eps[r] = acc / A[r, r]
                 for c in range(3):
                     eps[c] = -eps[c]
-            yaw = (h * k_yaw) * (eps[0] * db[0] + eps[1] * db[1] + eps[2] * db[2])
+            yaw = (hb * k_yaw) * (eps[0] * db[0] + eps[1] * db[1] + eps[2] * db[2])
             for c in range(3):
-                b_g[c] = b_g[c] - (h * k_tilt) * wt[c] + yaw * db[c] + (h * k_map) * eps[c]
-                b_a[c] = b_a[c] + (h * k_acc) * wa[c]
+                b_g[c] = b_g[c] - (hb * k_tilt) * wt[c] + yaw * db[c] + (hb * k_map) * eps[c]
+                b_a[c] = b_a[c] + (hb * k_acc) * wa[c]
             for vec, lim in ((b_g, params[P_GYRO_MAX]), (b_a, params[P_ACCEL_MAX])):
                 nrm = np.sqrt(vec[0] * vec[0] + vec[1] * vec[1] + vec[2] * vec[2])
                 if nrm > lim:  # observer._clamp
@@ -629,6 +659,7 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
                     p[i, a] += J[a, 0] * w0 + J[a, 1] * w1 + J[a, 2] * w2
         for c in range(3):
             omega_out[c] = omega[c]
+        elapsed[0] += h
         return STATUS_OK, h
 
     return kernel
@@ -638,14 +669,17 @@ def correct_frame_kernel() -> Callable[..., tuple[int, float]]:
     """The compiled ``observer.correct`` of one frame (numba, compiled on first use).
 
     ``kernel(R, v, x, p, b_g, b_a, rejected, rows, y, new, h, params, d, r_out, keep_out,
-    omega_out) -> (status, h_used)`` updates ``R`` (3, 3), ``v, x, b_g, b_a`` (3), ``p``
+    omega_out, provisional, elapsed) -> (status, h_used)`` updates ``R`` (3, 3),
+    ``v, x, b_g, b_a`` (3), ``p``
     (N, 3) and ``rejected`` (N,) int64 in place. ``rows`` (m,) int64 are the rows of
     ``p`` measured at ``y`` (m, 3), body frame; ``new`` (m,) marks the landmarks first
     seen in this frame (the caller has grown ``p`` and ``rejected`` for them), which the
     kernel initialises first, as ``observer._add_landmarks``. ``params`` is
     :func:`pack_params`, ``d`` the unit gravity direction. Outputs: ``r_out`` (m, 3)
     the innovations before gating, ``keep_out`` (m,) the gate's verdict, ``omega_out``
-    (3) ``Omega_Delta``; ``h_used`` is ``h``, or 0.0 when nothing was corrected (no
+    (3) ``Omega_Delta``. ``provisional`` (N,) bool (the warm-up flags) and ``elapsed``
+    (1,) (the sum of the correction durations) are state, updated in place. ``h_used``
+    is ``h``, or 0.0 when nothing was corrected (no
     landmark, ``h <= 0`` — then ``r_out`` and ``keep_out`` are not written — or all
     gated out). ``status`` is :data:`STATUS_OK` or :data:`STATUS_INADMISSIBLE` (SUM form,
     ``k_p + m k_x <= 0`` for the ``m`` kept landmarks: the arrays are then partly
@@ -688,6 +722,8 @@ def correct_state(
         rows[j] = row
     if not fresh and (m_all == 0 or h <= 0.0):
         empty = np.zeros((0, 3))
+        if h > 0.0:
+            state = replace(state, elapsed=state.elapsed + h)
         return state, Correction(state.stamp_ns, ids, empty, np.zeros(3), 0.0, none, none)
     new = np.zeros(m_all, dtype=np.bool_)
     new[fresh] = True
@@ -695,6 +731,9 @@ def correct_state(
     p = np.concatenate([np.asarray(state.p, dtype=np.float64).reshape(n, 3), np.zeros((grow, 3))])
     old = state.rejected if len(state.rejected) == n else np.zeros(n, dtype=np.int64)
     rejected = np.concatenate([np.asarray(old, dtype=np.int64), np.zeros(grow, dtype=np.int64)])
+    flags = state.provisional if len(state.provisional) == n else np.zeros(n, dtype=np.bool_)
+    provisional = np.concatenate([np.asarray(flags, dtype=np.bool_), np.zeros(grow, np.bool_)])
+    elapsed = np.array([state.elapsed], dtype=np.float64)
     R = np.array(state.R, dtype=np.float64)
     v = np.array(state.v, dtype=np.float64)
     x = np.array(state.x, dtype=np.float64)
@@ -707,15 +746,23 @@ def correct_state(
     packed = pack_params(settings) if params is None else params
     d = settings.gravity.d
     status, h_used = correct_frame_kernel()(
-        R, v, x, p, b_g, b_a, rejected, rows, y, new, float(h), packed, d, r, keep, omega
-    )
+        R, v, x, p, b_g, b_a, rejected, rows, y, new, float(h), packed, d, r, keep, omega,
+        provisional, elapsed,
+    )  # fmt: skip
     if status == STATUS_INADMISSIBLE:
         raise ObserverError(
             f"gains violate k_p + n k_x > 0 for n = {int(keep.sum())} landmarks (Theorem 1): "
             f"k_p = {settings.gains.k_p}, k_x = {settings.gains.k_x}"
         )
     new_ids = ids[fresh]
-    grown = replace(state, ids=np.concatenate([state.ids, new_ids]), p=p, rejected=rejected)
+    grown = replace(
+        state,
+        ids=np.concatenate([state.ids, new_ids]),
+        p=p,
+        rejected=rejected,
+        provisional=provisional,
+        elapsed=float(elapsed[0]),
+    )
     if h <= 0.0:
         empty = np.zeros((0, 3))
         return grown, Correction(state.stamp_ns, ids, empty, np.zeros(3), 0.0, new_ids, none)

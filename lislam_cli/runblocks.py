@@ -14,6 +14,7 @@ block at once (:mod:`cdrbatch`), as ``pipeline``'s docstring lists them.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -115,16 +116,29 @@ class BlockRun:
         self.writer.write_fixed_raw(ODOMETRY_TOPIC, schemas.ODOMETRY, stamps, odometry)
 
     def _write_frames(self, result: BlockResult) -> None:
+        """The map and the innovation after every applied frame, one batch each."""
         frame = self.config.map_frame
+        stamps: list[int] = []
+        maps: list[bytes] = []
+        innovations: list[bytes] = []
         for f in result.frames:
             c = f.correction
             if c is None:
                 continue
-            data = cdr.landmark_array(c.stamp_ns, frame, f.ids, f.p)
-            self.writer.write_raw(LANDMARKS_TOPIC, schemas.LANDMARK_ARRAY, data, c.stamp_ns)
-            self.writer.write_raw(
-                INNOVATION_TOPIC, schemas.INNOVATION, innovation_bytes(c, frame), c.stamp_ns
-            )
+            stamps.append(c.stamp_ns)
+            maps.append(cdr.landmark_array(c.stamp_ns, frame, f.ids, f.p))
+            innovations.append(innovation_bytes(c, frame))
+        if not stamps:
+            return
+        t = np.array(stamps, dtype=np.int64)
+        for topic, msgtype, items in (
+            (LANDMARKS_TOPIC, schemas.LANDMARK_ARRAY, maps),
+            (INNOVATION_TOPIC, schemas.INNOVATION, innovations),
+        ):
+            offsets = np.zeros(len(items) + 1, dtype=np.int64)
+            np.cumsum([len(b) for b in items], out=offsets[1:])
+            payload = np.frombuffer(b"".join(items), dtype=np.uint8)
+            self.writer.write_many_raw(topic, msgtype, t, payload, offsets)
 
     def _write_truths(
         self, block: Released, result: BlockResult, q_stamps: NDArray[np.int64]
@@ -211,10 +225,12 @@ class BlockRun:
         mask: NDArray[np.bool_],
         e: BlockErrors,
     ) -> None:
-        # stamps that share their set of landmarks share one layout
-        keys, inverse = np.unique(mask, axis=0, return_inverse=True)
-        for g, key in enumerate(keys):
-            sel = np.flatnonzero(inverse.reshape(-1) == g)
+        # runs of stamps with the same set of landmarks share one layout
+        change = np.flatnonzero(np.any(mask[1:] != mask[:-1], axis=1)) + 1
+        bounds = [0, *change.tolist(), len(mask)]
+        for lo, hi in itertools.pairwise(bounds):
+            sel = np.arange(lo, hi)
+            key = mask[lo]
             ids = np.broadcast_to(map_ids[key], (len(sel), int(key.sum())))
             rows = cdrbatch.errors_rows(
                 stamps[sel], self.config.map_frame, reduced_attitude=e.reduced_attitude[sel],

@@ -9,7 +9,14 @@ import pytest
 
 from lislam_cli import fastcore
 from lislam_cli.blockcore import Block, BlockEstimator, BlockResult, NonFiniteEstimateError
-from lislam_cli.config import DEFAULT_BIAS, DEFAULT_GAINS, DEFAULT_GATE, InitialEstimate
+from lislam_cli.config import (
+    DEFAULT_BIAS,
+    DEFAULT_GAINS,
+    DEFAULT_GATE,
+    DEFAULT_WARMUP,
+    InitialEstimate,
+    RunConfig,
+)
 from lislam_cli.errors import ObserverError
 from lislam_cli.events import GroundTruthPose, ImuSample, LandmarkFrame
 from lislam_cli.gains import PAPER_GRAVITY, ROS_GRAVITY, Gains
@@ -18,7 +25,9 @@ from lislam_cli.simulate import Figure8Scenario, simulate
 
 numba_only = pytest.mark.skipif(not fastcore.HAVE_NUMBA, reason="numba not installed")
 
-DEFAULTS = ObserverSettings(DEFAULT_GAINS, ROS_GRAVITY, bias=DEFAULT_BIAS, gate=DEFAULT_GATE)
+DEFAULTS = ObserverSettings(
+    DEFAULT_GAINS, ROS_GRAVITY, bias=DEFAULT_BIAS, gate=DEFAULT_GATE, warmup=DEFAULT_WARMUP
+)
 
 
 def _blocks(duration: float, size: int, outlier: bool = True) -> list[Block]:
@@ -84,11 +93,16 @@ def _assert_equal(a: BlockResult, b: BlockResult) -> None:
 
 SETTINGS = [
     DEFAULTS,
+    dataclasses.replace(DEFAULTS, warmup=4.0),  # the warm-up re-initialisation happens
     ObserverSettings(Gains(2.0, 2.0, 1.0, 4.0), ROS_GRAVITY, ObserverForm.SUM),  # the paper
     ObserverSettings(
         DEFAULT_GAINS, PAPER_GRAVITY, landmark_init=LandmarkInit.ZERO, bias=DEFAULT_BIAS
     ),
 ]
+
+
+def test_the_defaults_here_are_lislams() -> None:
+    assert RunConfig().observer == DEFAULTS
 
 
 @numba_only

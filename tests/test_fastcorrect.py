@@ -66,6 +66,8 @@ def _same(
     assert fs.stamp_ns == rs.stamp_ns
     np.testing.assert_array_equal(fs.ids, rs.ids)
     np.testing.assert_array_equal(fs.rejected, rs.rejected)
+    np.testing.assert_array_equal(_flags(fs), _flags(rs))
+    assert fs.elapsed == pytest.approx(rs.elapsed, rel=1e-14, abs=1e-15)
     for name in ("R", "v", "x", "p", "b_g", "b_a"):
         _close(getattr(fs, name), getattr(rs, name), f"frame {k}: state.{name}")
     assert fc.stamp_ns == rc.stamp_ns
@@ -74,6 +76,11 @@ def _same(
         np.testing.assert_array_equal(getattr(fc, name), getattr(rc, name), err_msg=name)
     _close(fc.innovations, rc.innovations, f"frame {k}: innovations")
     _close(fc.omega_delta, rc.omega_delta, f"frame {k}: omega_delta")
+
+
+def _flags(s: ObserverState) -> NDArray[np.bool_]:
+    """The warm-up flags (an old state without them: none provisional)."""
+    return s.provisional if len(s.provisional) == len(s.ids) else np.zeros(len(s.ids), np.bool_)
 
 
 def _raises_same(err: ObserverError, call: Callable[[], object]) -> None:
@@ -175,6 +182,7 @@ def _settings(draw: st.DrawFn, tame: bool = True) -> ObserverSettings:
             k_tilt, k_yaw, k_map, k_accel,
             gyro_max=draw(st.floats(1e-4, 0.01)) if clamp else 0.2,
             accel_max=draw(st.floats(1e-4, 0.01)) if clamp else 0.5,
+            settle=draw(st.sampled_from([0.0, 0.05, 0.3, 2.0])),  # 0.05: below the noise
         )  # fmt: skip
     gate = GateSettings()
     if draw(st.booleans()):
@@ -190,6 +198,7 @@ def _settings(draw: st.DrawFn, tame: bool = True) -> ObserverSettings:
         landmark_init=draw(st.sampled_from(list(LandmarkInit))),
         bias=bias,
         gate=gate,
+        warmup=draw(st.sampled_from([0.0, 0.05, 0.2, 0.6])),  # frames of h <= 0.1 s
     )
 
 
@@ -294,7 +303,7 @@ def test_nothing_to_do_returns_the_state() -> None:
     state = replace(_state(3), rejected=np.zeros(0, np.int64))  # as before gating existed
     for ids, h in ((np.zeros(0, np.int64), 0.05), (state.ids[:2], 0.0)):
         got, corr = fastcore.correct_state(state, ids, _measure(state, ids - 100), h, settings)
-        assert got is state
+        assert got is state or (h > 0.0 and got.elapsed == state.elapsed + h)  # only the clock
         want = observer.correct(state, ids, _measure(state, ids - 100), h, settings)
         _same((got, corr), want, 0)
     # an old state without counts: they start at zero
@@ -381,7 +390,8 @@ def test_kernel_called_from_numba_code() -> None:
             state.R.copy(), state.v.copy(), state.x.copy(), state.p.copy(), np.zeros(3),
             np.zeros(3), np.zeros(6, np.int64), np.arange(6, dtype=np.int64), y,
             np.zeros(6, np.bool_), 0.05, fastcore.pack_params(settings), settings.gravity.d,
-            np.zeros((6, 3)), np.zeros(6, np.bool_), np.zeros(3),
+            np.zeros((6, 3)), np.zeros(6, np.bool_), np.zeros(3), np.zeros(6, np.bool_),
+            np.zeros(1),
         )  # fmt: skip
 
     in_numba, from_python = arrays(), arrays()
