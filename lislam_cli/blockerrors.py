@@ -15,11 +15,38 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .blockcore import BlockResult
 from .observer import ObserverForm, ObserverSettings
 
-__all__ = ["BlockErrors", "block_errors"]
+__all__ = ["BlockErrors", "MapSnapshots", "block_errors"]
 
 Array = NDArray[np.float64]
+
+
+class MapSnapshots:
+    """The estimated map after each frame of a block (``blockcore.BlockResult``), to look
+    up the estimate of a true map's landmarks at each query stamp."""
+
+    def __init__(self, result: BlockResult, map_ids: NDArray[np.int64], zero_init: bool) -> None:
+        snaps = [result.map_before, *((f.ids, f.p) for f in result.frames)]
+        all_ids = max((s[0] for s in snaps), key=len)
+        row_of = {int(i): r for r, i in enumerate(all_ids.tolist())}
+        self.rows = np.array([row_of.get(int(i), -1) for i in map_ids], dtype=np.int64)
+        self.n = np.array([len(s[0]) for s in snaps], dtype=np.int64)
+        self.P = np.zeros((len(snaps), max(int(self.n.max()), 1), 3))
+        for j, (_, p) in enumerate(snaps):
+            self.P[j, : len(p)] = p
+        self.query_frame = result.query_frame
+        self.zero_init = zero_init
+
+    def at(self, queries: NDArray[np.intp]) -> tuple[Array, NDArray[np.bool_]]:
+        """``est_p`` (k, M, 3) and ``mask`` (k, M) of :func:`block_errors` for queries."""
+        s = self.query_frame[queries] + 1
+        rows = self.rows
+        known = (rows[None, :] >= 0) & (rows[None, :] < self.n[s][:, None])
+        est_p = np.where(known[:, :, None], self.P[s][:, np.maximum(rows, 0)], 0.0)
+        mask = np.ones_like(known) if self.zero_init else known
+        return est_p, mask
 
 
 @dataclass(frozen=True, eq=False)

@@ -16,18 +16,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .alignment import align_4dof
+from .blockcore import Block, BlockEstimator, NonFiniteEstimateError
+from .blockerrors import MapSnapshots, block_errors
 from .config import InitialEstimate
 from .estimator import Estimator
 from .evaluation import TruthState, instant_errors
 from .events import (
     Event,
     GroundTruthPose,
+    GroundTruthVelocity,
     ImuSample,
     LandmarkFrame,
     LandmarkMap,
 )
 from .gains import Gravity
-from .observer import ObserverSettings
+from .observer import LandmarkInit, ObserverSettings
 
 __all__ = ["Replay", "Scores", "replay"]
 
@@ -101,12 +104,91 @@ def replay(
     true_map: LandmarkMap,
     observer: ObserverSettings,
     initial: InitialEstimate,
+    backend: str = "auto",
 ) -> Replay:
     """Feed ``events`` (landmark frames in the IMU frame, stamp order) to an estimator.
 
     Errors are taken at every ground-truth stamp that has both a pose and a velocity.
-    A non-finite estimate stops the replay (the scores say ``finite=False``).
+    A non-finite estimate stops the replay (the scores say ``finite=False``). The
+    ``backend`` is ``blockcore``'s: the whole stream in one compiled block (``auto``,
+    ``numba``), or the reference ``Estimator`` one event at a time (``numpy``); the same
+    errors to rounding.
     """
+    events = list(events)
+    if backend != "numpy":
+        try:
+            return _replay_block(events, true_map, observer, initial, backend)
+        except NonFiniteEstimateError:
+            pass  # the reference says where it stopped
+    return _replay_reference(events, true_map, observer, initial)
+
+
+def _replay_block(
+    events: list[Event],
+    true_map: LandmarkMap,
+    observer: ObserverSettings,
+    initial: InitialEstimate,
+    backend: str,
+) -> Replay:
+    imu = [e for e in events if isinstance(e, ImuSample)]
+    frames = tuple(e for e in events if isinstance(e, LandmarkFrame))
+    truths: list[tuple[int, GroundTruthPose, Array]] = []
+    pose: GroundTruthPose | None = None
+    for ev in events:
+        if isinstance(ev, GroundTruthPose):
+            pose = ev
+        elif (
+            isinstance(ev, GroundTruthVelocity)
+            and pose is not None
+            and pose.stamp_ns == ev.stamp_ns
+        ):
+            truths.append((ev.stamp_ns, pose, ev.velocity))
+    block = Block.merge(
+        np.array([e.stamp_ns for e in imu], dtype=np.int64),
+        np.array([e.gyro for e in imu], dtype=np.float64).reshape(-1, 3),
+        np.array([e.accel for e in imu], dtype=np.float64).reshape(-1, 3),
+        np.array([t[0] for t in truths], dtype=np.int64),
+        frames,
+    )
+    est = BlockEstimator(observer, initial, backend)
+    tic = time.perf_counter()
+    result = est.run(block)
+    spent = time.perf_counter() - tic
+    sel = np.flatnonzero(result.query_valid)
+    t_R = np.array([truths[j][1].rotation for j in sel]).reshape(-1, 3, 3)
+    t_x = np.array([truths[j][1].position for j in sel]).reshape(-1, 3)
+    t_v = np.array([truths[j][2] for j in sel]).reshape(-1, 3)
+    zero_init = observer.landmark_init is LandmarkInit.ZERO
+    est_p, mask = MapSnapshots(result, true_map.ids, zero_init).at(sel)
+    x = result.query_x[sel]
+    e = block_errors(
+        t_R, t_v, t_x, result.query_R[sel], result.query_v[sel], x, true_map.positions,
+        est_p, mask, observer,
+    )  # fmt: skip
+    count = mask.sum(axis=1)
+    sq = np.where(mask, e.landmark**2, 0.0).sum(axis=1)
+    rms = np.sqrt(np.divide(sq, count, out=np.zeros_like(sq), where=count > 0))
+    stamps = block.query_stamps[sel]
+    t = (stamps - stamps[0]) * 1e-9 if len(stamps) else np.zeros(0)
+    return Replay(
+        t=t,
+        tilt=e.reduced_attitude,
+        body_velocity=e.body_velocity,
+        landmark_rms=rms,
+        landmark_max=np.where(mask, e.landmark, 0.0).max(axis=1, initial=0.0),
+        estimate_x=x,
+        truth_x=t_x,
+        seconds_per_imu=spent / max(len(imu), 1),
+        gravity=observer.gravity,
+    )
+
+
+def _replay_reference(
+    events: list[Event],
+    true_map: LandmarkMap,
+    observer: ObserverSettings,
+    initial: InitialEstimate,
+) -> Replay:
     est = Estimator(observer, initial)
     pose: GroundTruthPose | None = None
     rows: list[tuple[float, ...]] = []

@@ -23,13 +23,14 @@ from numpy.typing import NDArray
 
 from . import cdr, cdrbatch, schemas
 from .blockcore import Block, BlockEstimator, BlockResult
-from .blockerrors import BlockErrors, block_errors
+from .blockerrors import BlockErrors, MapSnapshots, block_errors
 from .collector import CopyBatch, Released
 from .config import RunConfig
 from .evaluation import InstantErrors
 from .events import LandmarkMap
 from .innovation import INNOVATION_TOPIC, innovation_bytes
 from .logwrite import McapLogWriter
+from .observer import LandmarkInit
 
 __all__ = ["BlockRun"]
 
@@ -174,24 +175,12 @@ class BlockRun:
         map_ids = np.zeros(0, np.int64) if true_map is None else true_map.ids
         map_p = np.zeros((0, 3)) if true_map is None else true_map.positions
         m_count = len(map_ids)
-        # snapshots of the map: before the block, then after each frame
-        snaps = [result.map_before, *((f.ids, f.p) for f in result.frames)]
-        all_ids = max((s[0] for s in snaps), key=len)
-        row_of = {int(i): r for r, i in enumerate(all_ids.tolist())}
-        rows = np.array([row_of.get(int(i), -1) for i in map_ids], dtype=np.int64)
-        n_snap = np.array([len(s[0]) for s in snaps], dtype=np.int64)
-        width = max(int(n_snap.max()), 1)
-        P = np.zeros((len(snaps), width, 3))
-        for j, (_, p) in enumerate(snaps):
-            P[j, : len(p)] = p
-        zero_init = self.config.observer.landmark_init.value == "zero"
+        zero_init = self.config.observer.landmark_init is LandmarkInit.ZERO
+        snapshots = MapSnapshots(result, map_ids, zero_init)
         step = max(1, _MAX_LANDMARK_VALUES // max(m_count, 1))
         for lo in range(0, len(sel), step):
             part = sel[lo : lo + step]
-            s = result.query_frame[part] + 1
-            known = (rows[None, :] >= 0) & (rows[None, :] < n_snap[s][:, None])
-            est_p = np.where(known[:, :, None], P[s][:, np.maximum(rows, 0)], 0.0)
-            mask = np.ones_like(known) if zero_init else known
+            est_p, mask = snapshots.at(part)
             e = block_errors(
                 t_R[part], t_v[part], t_x[part], result.query_R[part], result.query_v[part],
                 result.query_x[part], map_p, est_p, mask, self.config.observer,

@@ -137,3 +137,15 @@ def test_settled_integrators_and_warmup_let_random_bad_attitudes_converge() -> N
     assert DEFAULT.bias.settle > 0.0
     assert converged["default"] == 3
     assert converged["before"] < 3
+
+
+def test_replay_backends_agree() -> None:
+    """The compiled block replay gives the reference replay's errors (rounding)."""
+    sim = simulate(Figure8Scenario(duration=12.0, seed=4))
+    settings = RunConfig().observer
+    a = replay(sim.events(), sim.true_map, settings, InitialEstimate(), backend="numpy")
+    b = replay(sim.events(), sim.true_map, settings, InitialEstimate(), backend="auto")
+    for name in ("t", "tilt", "body_velocity", "landmark_rms", "landmark_max", "estimate_x"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=1e-11)
+    assert a.scores().tilt_deg == pytest.approx(b.scores().tilt_deg, rel=1e-9)
+    assert a.scores().position_4dof == pytest.approx(b.scores().position_4dof, rel=1e-9)
