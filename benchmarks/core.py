@@ -11,8 +11,11 @@ against the compiled ``fastcore.correct_rows`` (paper's observer) for n = 5, 20,
 complete correction with lislam's defaults (bias and gate on): the reference against
 the compiled ``fastcore.correct_frame_kernel()`` called from Python, called in a numba
 loop (what a whole-block kernel does) and through ``fastcore.correct_state`` (the
-reference's interface). Every number is measured in this run (best of 3 repetitions of
-``--seconds`` each) and the speed-ups are against the reference measured here.
+reference's interface). Last, what ``lislam run`` uses: ``blockcore.BlockEstimator``
+over a block of 200 Hz IMU samples (alone, then with 20 Hz frames of n landmarks),
+numpy reference against the compiled block loop. Every number is measured in this run
+(best of 3 repetitions of ``--seconds`` each) and the speed-ups are against the
+reference measured here.
 """
 
 from __future__ import annotations
@@ -28,7 +31,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from lislam_cli import fastcore, observer, so3
-from lislam_cli.config import RunConfig
+from lislam_cli.blockcore import Block, BlockEstimator
+from lislam_cli.config import InitialEstimate, RunConfig
+from lislam_cli.events import LandmarkFrame
 from lislam_cli.gains import ROS_GRAVITY
 
 
@@ -167,6 +172,7 @@ def complete(seconds: float) -> None:
                 R.copy(), np.zeros(3), x.copy(), p.copy(), np.zeros(3), np.zeros(3),
                 np.zeros(n, np.int64), ids, y, np.zeros(n, np.bool_), 0.05, params,
                 settings.gravity.d, np.zeros((n, 3)), np.zeros(n, np.bool_), np.zeros(3),
+                np.zeros(n, np.bool_), np.zeros(1),
             )  # fmt: skip
 
             def from_python() -> int:
@@ -187,6 +193,57 @@ def complete(seconds: float) -> None:
         print(f"  {n:>5} {cells[0]} " + " ".join(f"{c:>24}" for c in cells[1:]))
 
 
+def _block(n: int, seconds: float, frames: bool) -> Block:
+    """``seconds`` of a 200 Hz IMU (and 20 Hz frames of ``n`` landmarks, 1 cm noise)."""
+    rng = np.random.default_rng(n)
+    k = int(seconds * 200)
+    stamps = 10**9 + np.arange(k, dtype=np.int64) * 5_000_000
+    gyro = rng.normal(size=(k, 3)) * 0.01
+    accel = rng.normal(size=(k, 3)) * 0.01 + [0.0, 0.0, 9.81]  # hovering, ROS gravity
+    points = rng.normal(size=(n, 3)) * 3.0
+    fs: list[LandmarkFrame] = []
+    if frames:
+        for t in stamps[::10].tolist():
+            y = points + rng.normal(size=(n, 3)) * 0.01
+            fs.append(LandmarkFrame(t + 1, np.arange(n, dtype=np.int64), y))
+    return Block.merge(stamps, gyro, accel, np.zeros(0, np.int64), tuple(fs))
+
+
+def pipeline_core(seconds: float) -> None:
+    """What ``lislam run`` uses: ``blockcore.BlockEstimator`` over blocks of events."""
+    settings = RunConfig().observer
+    print(
+        "block estimator (lislam run's core, lislam's defaults): numpy reference vs the "
+        "compiled block loop"
+    )
+    print(f"  {'input':>34} {'reference [items/s]':>20} {'compiled [items/s]':>20} {'speed-up':>9}")
+    rows = [("IMU samples, no frame", 0, False, 20.0)]
+    rows += [
+        (f"frames of n = {n} (+ 10 IMU each)", n, True, 20.0 if n < 1000 else 4.0)
+        for n in (5, 20, 100, 1000)
+    ]
+    for label, n, with_frames, span in rows:
+        block = _block(max(n, 1), span, with_frames)
+        count = len(block.frames) if with_frames else len(block.imu_stamps)
+        results = []
+        for backend in ("numpy", "numba"):
+            if backend == "numba" and not fastcore.HAVE_NUMBA:
+                results.append(float("nan"))
+                continue
+            reps = 1 if backend == "numpy" else 20
+
+            def run(
+                backend: str = backend, reps: int = reps, block: Block = block, count: int = count
+            ) -> int:
+                for _ in range(reps):
+                    BlockEstimator(settings, InitialEstimate(), backend).run(block)
+                return count * reps
+
+            results.append(rate(run, seconds))
+        ref, fast = results
+        print(f"  {label:>34} {ref:20,.0f} {fast:20,.0f} {fast / ref:8.0f}x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=1.0)
@@ -197,6 +254,7 @@ def main() -> None:
     imu(a.seconds)
     frames(a.seconds)
     complete(a.seconds)
+    pipeline_core(a.seconds)
 
 
 if __name__ == "__main__":

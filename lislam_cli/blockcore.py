@@ -181,6 +181,22 @@ class BlockEstimator:
         return result
 
 
+def compile_core(settings: ObserverSettings, backend: str = "auto") -> None:
+    """Compile the block loop now (numba caches it on disk: slow only the first time on
+    a machine); nothing to do for the numpy backend."""
+    if backend == "numpy" or not fastcore.HAVE_NUMBA:
+        return
+    from . import mcapchunks  # noqa: PLC0415
+
+    frame = LandmarkFrame(5_000_000, np.array([1, 2], dtype=np.int64), np.eye(3)[:2])
+    block = Block.merge(
+        np.array([0, 5_000_000, 10_000_000], dtype=np.int64), np.zeros((3, 3)),
+        np.tile([0.0, 0.0, 9.81], (3, 1)), np.array([7_000_000], dtype=np.int64), (frame,),
+    )  # fmt: skip
+    BlockEstimator(settings, InitialEstimate(), "numba").run(block)
+    mcapchunks.compile_scan()
+
+
 def _run_reference(est: Estimator, block: Block) -> BlockResult:
     k, q = len(block.imu_stamps), len(block.query_stamps)
     imu_R, imu_v, imu_x = np.empty((k, 3, 3)), np.empty((k, 3)), np.empty((k, 3))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -31,7 +32,8 @@ from rich.text import Text
 from . import __version__
 from .alignment import AlignmentMethod
 from .batch import run_batch
-from .config import load_config
+from .blockcore import compile_core
+from .config import RunConfig, load_config
 from .detections import DETECTION_KINDS
 from .errors import ConfigError, LislamError, LogError, ObserverError, OutputError
 from .euroc import EurocScenario, load_euroc
@@ -169,6 +171,24 @@ def _progress(label: str, unit: str = "messages") -> Iterator[Callable[[int, int
         yield update
 
 
+def _compile(cfg: RunConfig) -> None:
+    """Compile the observer core; say so when it takes a while (the first run only)."""
+    note = threading.Timer(
+        1.5,
+        lambda: typer.echo(
+            "lislam: compiling the observer core for this machine (first run only, "
+            "about half a minute)...",
+            err=True,
+        ),
+    )
+    note.daemon = True
+    note.start()
+    try:
+        compile_core(cfg.observer, cfg.backend)
+    finally:
+        note.cancel()
+
+
 def _summary(result: RunResult) -> None:
     counts = ", ".join(f"{t} {n}" for t, n in result.message_counts.items())
     typer.echo(f"wrote {result.output_path}")
@@ -210,6 +230,7 @@ def run(
     """Run the observer on a log; write estimates and errors to MCAP."""
     with _errors():
         cfg = load_config(config)
+        _compile(cfg)
         with _progress("lislam run") as progress:
             result = run_log(log, output, cfg, force=force, progress=progress)
     _summary(result)
@@ -453,6 +474,7 @@ def batch(
     with _errors():
         cfg = load_config(config)
         settings = _settings(align, align_from)
+        _compile(cfg)
         with _progress("lislam batch", unit="logs") as progress:
             result = run_batch(
                 source,

@@ -112,6 +112,11 @@ def _scan(buf: NDArray[np.uint8], out: NDArray[np.int64]) -> int:
     return int(kernel(buf, out))
 
 
+def compile_scan() -> None:
+    """Compile the record scan now (cached on disk by numba)."""
+    _scan(np.zeros(0, dtype=np.uint8), np.zeros((1, 4), dtype=np.int64))
+
+
 class ChunkedMcap:
     """An open MCAP file with a usable chunk index (see :func:`open_chunked`)."""
 
