@@ -14,6 +14,7 @@ whose ground truth is ``/tf`` is read by :class:`runread.Read`.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -75,6 +76,21 @@ def _f64(rows: NDArray[np.uint8], at: int, n: int) -> NDArray[np.float64]:
     return rows[:, at : at + 8 * n].copy().view("<f8").astype(np.float64)
 
 
+@dataclass(frozen=True, eq=False)
+class _Wanted:
+    """The messages of a chunk lislam reads: where their bytes are, and their kind."""
+
+    buffer: NDArray[np.uint8]
+    channel: Ints
+    start: Ints
+    size: Ints
+    log_time: Ints
+    code: Ints
+
+    def raw(self, j: int) -> bytes:
+        return self.buffer[int(self.start[j]) : int(self.start[j] + self.size[j])].tobytes()
+
+
 class ChunkRead:
     """Reads the chunks of one file into the collector (see the module docstring)."""
 
@@ -128,32 +144,32 @@ class ChunkRead:
         w = np.flatnonzero(code >= 0)
         if not len(w):
             return 0
-        ch, start, size, code = channel[w], chunk.start[w], chunk.size[w], code[w]
-        log_time = chunk.log_time[w]
-        for cid, n in zip(*np.unique(ch, return_counts=True), strict=True):
+        m = _Wanted(
+            chunk.buffer, channel[w], chunk.start[w], chunk.size[w], chunk.log_time[w], code[w]
+        )
+        for cid, n in zip(*np.unique(m.channel, return_counts=True), strict=True):
             counts[self.topic[int(cid)]] += int(n)
-        stamps = self._check(chunk.buffer, ch, start, size, code)
-        buf = chunk.buffer
-        self._imu(buf, ch, start, size, stamps, code == _IMU, log_time)
-        self._truth(buf, ch, start, size, stamps, code, log_time)
-        for j in np.flatnonzero((code == _FRAMES) | (code == _OTHER)).tolist():
-            self._one(buf, int(ch[j]), int(start[j]), int(size[j]), int(log_time[j]))
+        stamps = self._check(m)
+        self._imu(m, stamps)
+        self._truth(m, stamps)
+        for j in np.flatnonzero((m.code == _FRAMES) | (m.code == _OTHER)).tolist():
+            self._one(m, j)
         if self.read.batcher is not None:
             self.collector.truths(self.read.batcher.complete())
         if self.collector.full:
             self.read.release()
         return len(w)
 
-    def _check(self, buf: NDArray[np.uint8], ch: Ints, start: Ints, size: Ints, code: Ints) -> Ints:
+    def _check(self, m: _Wanted) -> Ints:
         """Header stamps (``_MIN`` where none); LogError for one beyond the window."""
-        ok = size >= 16
-        heads = _gather(buf, np.where(ok, start, 0), 16)
+        ok = m.size >= 16
+        heads = _gather(m.buffer, np.where(ok, m.start, 0), 16)
         ok &= np.all(heads[:, :4] == _CDR_LE, axis=1)
         sec = heads[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
         nsec = heads[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
         ok &= nsec < 1_000_000_000
         stamps = np.where(ok, sec * 1_000_000_000 + nsec, _MIN)
-        stamps = np.where(ok & (code == _FRAMES), stamps + self.offset_ns, stamps)
+        stamps = np.where(ok & (m.code == _FRAMES), stamps + self.offset_ns, stamps)
         newest = self.collector.newest
         prior = np.maximum.accumulate(np.concatenate([[newest], stamps]))
         before = prior[:-1]
@@ -161,27 +177,18 @@ class ChunkRead:
         late = ok & (stamps < oldest)
         if late.any():
             j = int(np.argmax(late))
-            topic = self.topic[int(ch[j])]
+            topic = self.topic[int(m.channel[j])]
             raise late_error(
                 str(self.read.path), topic, int(stamps[j]), int(prior[j]), self.window_ns
             )
         self.collector.advance(int(prior[-1]))
         return stamps
 
-    def _imu(
-        self,
-        buf: NDArray[np.uint8],
-        ch: Ints,
-        start: Ints,
-        size: Ints,
-        stamps: Ints,
-        sel_mask: NDArray[np.bool_],
-        log_time: Ints,
-    ) -> None:
-        sel = np.flatnonzero(sel_mask)
+    def _imu(self, m: _Wanted, stamps: Ints) -> None:
+        sel = np.flatnonzero(m.code == _IMU)
         if not len(sel):
             return
-        fixed = _fixed(buf, start[sel], size[sel], 8 * 37)
+        fixed = _fixed(m.buffer, m.start[sel], m.size[sel], 8 * 37)
         if fixed is not None and np.all(stamps[sel] != _MIN):
             rows, first = fixed
             values = np.concatenate([_f64(rows, first + 104, 3), _f64(rows, first + 200, 3)], 1)
@@ -190,23 +197,14 @@ class ChunkRead:
                 self.collector.imu_batch(stamps[sel], values)
                 return
         for j in sel.tolist():  # one by one: the generic path names what is wrong
-            self._one(buf, int(ch[j]), int(start[j]), int(size[j]), int(log_time[j]))
+            self._one(m, j)
 
-    def _truth(
-        self,
-        buf: NDArray[np.uint8],
-        ch: Ints,
-        start: Ints,
-        size: Ints,
-        stamps: Ints,
-        code: Ints,
-        log_time: Ints,
-    ) -> None:
+    def _truth(self, m: _Wanted, stamps: Ints) -> None:
         for kind, body, n in ((_POSE, 56, 7), (_VELOCITY, 24, 3)):
-            sel = np.flatnonzero(code == kind)
+            sel = np.flatnonzero(m.code == kind)
             if not len(sel):
                 continue
-            fixed = _fixed(buf, start[sel], size[sel], body)
+            fixed = _fixed(m.buffer, m.start[sel], m.size[sel], body)
             values = None
             if fixed is not None and np.all(stamps[sel] != _MIN):
                 values = _f64(fixed[0], fixed[1], n)
@@ -215,15 +213,12 @@ class ChunkRead:
                     good &= np.einsum("ij,ij->i", values[:, 3:], values[:, 3:]) > 0.0
                 if not good.all():
                     values = None
-            cid = int(ch[sel[0]])
+            cid = int(m.channel[sel[0]])
+            topic, msgtype = self.topic[cid], self.msgtype[cid]
             if values is None:
+                add = self.read.pose if kind == _POSE else self.read.velocity
                 for j in sel.tolist():
-                    raw = buf[start[j] : start[j] + size[j]].tobytes()
-                    t = int(log_time[j])
-                    if kind == _POSE:
-                        self.read.pose(self.topic[cid], self.msgtype[cid], t, raw)
-                    else:
-                        self.read.velocity(self.topic[cid], self.msgtype[cid], t, raw)
+                    add(topic, msgtype, int(m.log_time[j]), m.raw(j))
                 continue
             batcher = self.read.batcher
             if batcher is None:
@@ -232,15 +227,14 @@ class ChunkRead:
                 batcher.add_poses(stamps[sel], values)
             else:
                 batcher.add_velocities(stamps[sel], values)
-            payload, offsets = _payloads(buf, start[sel], size[sel])
-            self.collector.copy_batch(
-                CopyBatch(self.topic[cid], self.msgtype[cid], stamps[sel], payload, offsets)
-            )
+            payload, offsets = _payloads(m.buffer, m.start[sel], m.size[sel])
+            self.collector.copy_batch(CopyBatch(topic, msgtype, stamps[sel], payload, offsets))
 
-    def _one(self, buf: NDArray[np.uint8], cid: int, start: int, size: int, log_time: int) -> None:
-        """One message the message-by-message way."""
+    def _one(self, m: _Wanted, j: int) -> None:
+        """Message ``j`` the message-by-message way."""
+        cid, log_time = int(m.channel[j]), int(m.log_time[j])
         topic, msgtype = self.topic[cid], self.msgtype[cid]
-        raw = buf[start : start + size].tobytes()
+        raw = m.raw(j)
         if msgtype == schemas.LANDMARK_ARRAY and self.read.topics.landmarks == topic:
             frame = fastdecode.landmark_array(raw)
             if frame is not None:
