@@ -213,6 +213,13 @@ def _summary(result: RunResult) -> None:
         f"{math.degrees(e.rms_reduced_attitude):.3f} deg, body velocity "
         f"{e.rms_body_velocity:.4f} m/s, relative landmark {e.rms_landmark:.4f} m"
     )
+    if e.settled_samples:
+        typer.echo(
+            f"RMS errors after {e.settled_after:g} s ({e.settled_samples} samples): reduced "
+            f"attitude {math.degrees(e.settled_rms_reduced_attitude):.3f} deg, body velocity "
+            f"{e.settled_rms_body_velocity:.4f} m/s, relative landmark "
+            f"{e.settled_rms_landmark:.4f} m"
+        )
 
 
 @app.command()

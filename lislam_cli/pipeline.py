@@ -27,6 +27,7 @@ grow with the log's length. Output topics (names and types are part of the inter
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,6 +50,7 @@ from .runblocks import (
     LANDMARKS_TOPIC,
     ODOMETRY_TOPIC,
     POSE_TOPIC,
+    SETTLED_AFTER_NS,
     TRUTH_POSE_TOPIC,
     TRUTH_VELOCITY_TOPIC,
     BlockRun,
@@ -87,6 +89,12 @@ class ErrorSummary:
     rms_reduced_attitude: float
     rms_body_velocity: float
     rms_landmark: float
+    # the same from ``settled_after`` [s] after the first error on (transient excluded)
+    settled_after: float = 10.0
+    settled_samples: int = 0
+    settled_rms_reduced_attitude: float = math.nan
+    settled_rms_body_velocity: float = math.nan
+    settled_rms_landmark: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -222,7 +230,11 @@ def run_log(
     samples, last, rms_att, rms_vel, rms_lm = run.summary_values()
     summary = None
     if last is not None:
-        summary = ErrorSummary(samples, last, rms_att, rms_vel, rms_lm)
+        n_settled, s_att, s_vel, s_lm = run.settled_values()
+        summary = ErrorSummary(
+            samples, last, rms_att, rms_vel, rms_lm,
+            SETTLED_AFTER_NS * 1e-9, n_settled, s_att, s_vel, s_lm,
+        )  # fmt: skip
     return RunResult(
         input_path=input_path,
         output_path=out,

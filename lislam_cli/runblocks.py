@@ -50,12 +50,33 @@ def _fmt(stamp_ns: int) -> str:
     return f"{stamp_ns // 10**9}.{stamp_ns % 10**9:09d}"
 
 
+#: The run summary also gives the RMS errors from this long after the first error on
+#: (the initial transient excluded; issue 4's measure).
+SETTLED_AFTER_NS = 10_000_000_000
+
+
 @dataclass
 class _Totals:
     samples: int = 0
     sq: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     landmarks: int = 0
     last: InstantErrors | None = None
+
+    def add(self, e: BlockErrors, mask: NDArray[np.bool_], rows: NDArray[np.bool_]) -> None:
+        """Sums of squares of the errors of ``rows`` (a selection of the stamps)."""
+        self.samples += int(rows.sum())
+        self.sq[0] += float(np.sum(e.reduced_attitude[rows] ** 2))
+        self.sq[1] += float(np.sum(e.body_velocity[rows] ** 2))
+        self.sq[2] += float(np.sum(e.landmark[rows][mask[rows]] ** 2))
+        self.landmarks += int(mask[rows].sum())
+
+    def rms(self) -> tuple[float, float, float]:
+        n = max(self.samples, 1)
+        return (
+            math.sqrt(self.sq[0] / n),
+            math.sqrt(self.sq[1] / n),
+            math.sqrt(self.sq[2] / max(self.landmarks, 1)),
+        )
 
 
 class BlockRun:
@@ -76,6 +97,8 @@ class BlockRun:
         self.first_ns: int | None = None
         self.last_ns: int | None = None
         self.totals = _Totals()
+        self.settled = _Totals()  # from SETTLED_AFTER_NS after the first error on
+        self._first_error_ns: int | None = None
 
     def process(self, block: Released) -> None:
         """Estimate, evaluate and write one released block."""
@@ -187,11 +210,11 @@ class BlockRun:
             )  # fmt: skip
             self._write_errors(q_stamps[part], map_ids, e.landmark, mask, e)
             tot = self.totals
-            tot.samples += len(part)
-            tot.sq[0] += float(e.reduced_attitude @ e.reduced_attitude)
-            tot.sq[1] += float(e.body_velocity @ e.body_velocity)
-            tot.sq[2] += float(np.sum(e.landmark[mask] ** 2))
-            tot.landmarks += int(mask.sum())
+            stamps = q_stamps[part]
+            if self._first_error_ns is None:
+                self._first_error_ns = int(stamps[0])
+            tot.add(e, mask, np.ones(len(part), dtype=np.bool_))
+            self.settled.add(e, mask, stamps >= self._first_error_ns + SETTLED_AFTER_NS)
             j = len(part) - 1
             tot.last = InstantErrors(
                 stamp_ns=int(q_stamps[part][j]),
@@ -233,11 +256,8 @@ class BlockRun:
         t = self.totals
         if t.last is None:
             return 0, None, math.nan, math.nan, math.nan
-        n = t.samples
-        return (
-            n,
-            t.last,
-            math.sqrt(t.sq[0] / n),
-            math.sqrt(t.sq[1] / n),
-            math.sqrt(t.sq[2] / max(t.landmarks, 1)),
-        )
+        return (t.samples, t.last, *t.rms())
+
+    def settled_values(self) -> tuple[int, float, float, float]:
+        """Samples and RMS errors from ``SETTLED_AFTER_NS`` after the first error on."""
+        return (self.settled.samples, *self.settled.rms())

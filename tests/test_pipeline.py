@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from lislam_cli import collector
+from lislam_cli import collector, schemas
 from lislam_cli.collector import Collector
 from lislam_cli.config import RunConfig
 from lislam_cli.errors import LogError
@@ -79,3 +80,25 @@ def test_velocities_without_poses_stay_bounded() -> None:
     assert a.add_pose(pose) == []
     (t,) = a.finish()  # its velocity survived: the oldest were dropped
     assert t.v.tolist() == [1.0, 0.0, 0.0]
+
+
+def test_the_summary_gives_the_rms_after_the_transient(tmp_path: Path) -> None:
+    out = tmp_path / "out.mcap"
+    result = run_log(ROOT / "sample_logs" / "figure8.mcap", out, RunConfig())
+    e = result.errors
+    assert e is not None
+    store = schemas.typestore()
+    rows = []
+    with out.open("rb") as f:
+        for _, _, m in make_reader(f).iter_messages(topics=["/lislam/errors"]):
+            msg: Any = store.deserialize_cdr(m.data, schemas.OBSERVER_ERRORS)
+            rows.append((m.log_time, msg.reduced_attitude_error, list(msg.landmark_errors)))
+    t0 = rows[0][0]
+    late = [r for r in rows if r[0] >= t0 + 10**10]
+    assert e.settled_after == 10.0
+    assert e.settled_samples == len(late) == 4001
+    att = np.sqrt(np.mean([r[1] ** 2 for r in late]))
+    lm = np.sqrt(np.mean(np.concatenate([r[2] for r in late]) ** 2))
+    assert e.settled_rms_reduced_attitude == pytest.approx(att, rel=1e-12)
+    assert e.settled_rms_landmark == pytest.approx(lm, rel=1e-12)
+    assert e.settled_rms_reduced_attitude < e.rms_reduced_attitude  # the transient is out
