@@ -234,8 +234,15 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _read_csv(path: Path, min_columns: int, what: str) -> tuple[IdArray, Array]:
-    """Integer ns stamps (first column) and float64 values of an EuRoC CSV file."""
+def _read_csv(
+    path: Path, min_columns: int, what: str, max_columns: int | None = None
+) -> tuple[IdArray, Array]:
+    """Integer ns stamps (first column) and float64 values of an EuRoC CSV file.
+
+    Every row needs ``min_columns`` cells; up to ``max_columns`` (default: the minimum) are
+    read, as many as the first data row has, and every later row must have as many.
+    """
+    width = min_columns
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
@@ -248,13 +255,13 @@ def _read_csv(path: Path, min_columns: int, what: str) -> tuple[IdArray, Array]:
         if not line or line.startswith("#"):
             continue
         cells = line.split(",")
-        if len(cells) < min_columns:
-            raise LogError(
-                f"{path}: line {number}: {len(cells)} columns, {what} needs {min_columns}"
-            )
+        if not stamps and max_columns is not None:
+            width = max(min_columns, min(len(cells), max_columns))
+        if len(cells) < width:
+            raise LogError(f"{path}: line {number}: {len(cells)} columns, {what} needs {width}")
         try:
             stamp = int(cells[0])
-            values = [float(c) for c in cells[1:min_columns]]
+            values = [float(c) for c in cells[1:width]]
         except ValueError as err:
             raise LogError(f"{path}: line {number}: not a number ({err})") from err
         if not all(math.isfinite(v) for v in values):
@@ -351,7 +358,9 @@ def _readonly(a: NDArray[Any]) -> NDArray[Any]:
 def load_euroc(sc: EurocScenario) -> EurocSimulation:
     """Read the files of ``sc`` and build the semi-real log (LogError on bad input)."""
     imu_t, imu = _read_csv(Path(sc.imu), 7, "EuRoC IMU data (imu0.csv)")
-    gt_t, gt = _read_csv(Path(sc.groundtruth), 11, "EuRoC ground truth (groundtruth.csv)")
+    gt_t, gt = _read_csv(
+        Path(sc.groundtruth), 11, "EuRoC ground truth (groundtruth.csv)", max_columns=17
+    )
     bias = np.zeros((len(gt_t), 6))
     if gt.shape[1] >= 16:
         bias = gt[:, 10:16]

@@ -86,6 +86,37 @@ def test_span_is_where_imu_and_ground_truth_overlap(tmp_path: Path) -> None:
     assert first.gyro.tolist() == figure8_truth(Figure8Scenario(), 201 / 200).gyro.tolist()
 
 
+def test_ground_truth_biases_are_read(tmp_path: Path) -> None:
+    """Columns 11-16 of groundtruth.csv are the dataset's bias estimates b_w, b_a."""
+    sim = load_euroc(scenario(write_sequence(tmp_path)))
+    n = len(sim.gt_stamps)
+    assert sim.gt_gyro_bias.shape == sim.gt_accel_bias.shape == (n, 3)
+    assert np.array_equal(sim.gt_gyro_bias, np.tile([0.001, 0.002, 0.003], (n, 1)))
+    assert np.array_equal(sim.gt_accel_bias, np.tile([0.01, 0.02, 0.03], (n, 1)))
+
+
+def test_ground_truth_without_biases(tmp_path: Path) -> None:
+    """An 11-column ground truth (pose and velocity only) reads with zero biases."""
+    d = write_sequence(tmp_path)
+    lines = (d / "groundtruth.csv").read_text().splitlines()
+    short = [lines[0]] + [",".join(row.split(",")[:11]) for row in lines[1:]]
+    (d / "groundtruth.csv").write_text("\n".join(short) + "\n")
+    sim = load_euroc(scenario(d))
+    assert not np.any(sim.gt_gyro_bias)
+    assert not np.any(sim.gt_accel_bias)
+    assert sim.gt_gyro_bias.shape == (len(sim.gt_stamps), 3)
+
+
+def test_ground_truth_rows_must_keep_their_width(tmp_path: Path) -> None:
+    """A row shorter than the first (bias columns missing) is an error naming the line."""
+    d = write_sequence(tmp_path)
+    lines = (d / "groundtruth.csv").read_text().splitlines()
+    lines[5] = ",".join(lines[5].split(",")[:11])
+    (d / "groundtruth.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(LogError, match="line 6: 11 columns"):
+        load_euroc(scenario(d))
+
+
 def test_frames_are_camera_frame_positions_of_visible_landmarks(tmp_path: Path) -> None:
     sim = load_euroc(scenario(write_sequence(tmp_path), landmark_noise=0.0, n_landmarks=60))
     R_BS = sim.camera.transform.rotation
@@ -211,6 +242,9 @@ def test_real_v1_02_medium() -> None:
     assert len({int(i) for f in frames for i in f.ids}) >= 25
     # EuRoC's camera looks along the IMU's z axis, as T_BS says
     assert sim.camera.transform.rotation[2, 2] > 0.99
+    # the dataset's bias estimates: gyro about 0.08 rad/s, accelerometer about 0.1 m/s^2
+    assert 0.05 < float(np.linalg.norm(sim.gt_gyro_bias[0])) < 0.15
+    assert 0.05 < float(np.linalg.norm(sim.gt_accel_bias[0])) < 0.3
 
 
 # -- the command line -------------------------------------------------------------------------
