@@ -37,7 +37,7 @@ Array = NDArray[np.float64]
 DEFAULT_GAINS = Gains(k_R=2.0, k_v=6.0, k_x=2.0, k_p=4.0)
 # Chosen on semi-real EuRoC logs (benchmarks/robustness.py, docs/robustness.md).
 DEFAULT_BIAS = BiasSettings(
-    k_tilt=0.1, k_map=0.3, k_accel=1.0, gyro_max=0.2, accel_max=0.5, settle=0.1
+    k_tilt=0.1, k_map=0.3, k_accel=1.0, k_rot=10.0, gyro_max=0.2, accel_max=0.5, settle=0.1
 )
 DEFAULT_GATE = GateSettings(factor=5.0, min_distance=0.5, reinit_after=3)
 DEFAULT_WARMUP = 15.0  # [s] landmarks seen before are re-initialised after it
@@ -110,6 +110,7 @@ class RunConfig:
                     "k_yaw": obs.bias.k_yaw,
                     "k_map": obs.bias.k_map,
                     "k_accel": obs.bias.k_accel,
+                    "k_rot": obs.bias.k_rot,
                     "gyro_max": obs.bias.gyro_max,
                     "accel_max": obs.bias.accel_max,
                     "settle": obs.bias.settle,
@@ -187,7 +188,7 @@ def _gains(data: Mapping[str, Any]) -> Gains:
 
 
 def _bias(data: Mapping[str, Any]) -> BiasSettings:
-    names = ("k_tilt", "k_yaw", "k_map", "k_accel", "gyro_max", "accel_max", "settle")
+    names = ("k_tilt", "k_yaw", "k_map", "k_accel", "k_rot", "gyro_max", "accel_max", "settle")
     _check_keys("observer.bias", data, set(names))
     values = {
         n: _number(f"observer.bias.{n}", data.get(n, getattr(DEFAULT_BIAS, n))) for n in names

@@ -368,7 +368,8 @@ P_INIT = 6  # 0 measurement (p = x + R y), 1 zero
 P_K_TILT, P_K_YAW, P_K_MAP, P_K_ACCEL, P_GYRO_MAX, P_ACCEL_MAX = 7, 8, 9, 10, 11, 12
 P_GATE_FACTOR, P_GATE_MIN, P_GATE_REINIT = 13, 14, 15
 P_WARMUP, P_SETTLE = 16, 17  # observer warm-up [s], bias settle [m]
-NPARAMS = 18
+P_K_ROT = 18  # accelerometer bias from the rotation correlation [1/s^2]
+NPARAMS = 19
 
 
 def pack_params(settings: ObserverSettings) -> Array:
@@ -377,7 +378,7 @@ def pack_params(settings: ObserverSettings) -> Array:
     Layout (``P_*`` indices): form (0 sum, 1 normalised), ``k_R, k_v, k_x, k_p``, gravity
     magnitude ``g``, landmark init (0 measurement, 1 zero), ``k_tilt, k_yaw, k_map,
     k_accel, gyro_max, accel_max``, gate ``factor, min_distance, reinit_after``, the
-    warm-up ``warmup`` [s] and the bias ``settle`` [m]. The
+    warm-up ``warmup`` [s], the bias ``settle`` [m] and ``k_rot``. The
     gravity direction ``d`` (``settings.gravity.d``) is the kernel's own argument.
     """
     g, b, gate = settings.gains, settings.bias, settings.gate
@@ -389,7 +390,7 @@ def pack_params(settings: ObserverSettings) -> Array:
             1.0 if settings.landmark_init is LandmarkInit.ZERO else 0.0,
             b.k_tilt, b.k_yaw, b.k_map, b.k_accel, b.gyro_max, b.accel_max,
             gate.factor, gate.min_distance, float(gate.reinit_after),
-            settings.warmup, b.settle,
+            settings.warmup, b.settle, b.k_rot,
         ],
         dtype=np.float64,
     )  # fmt: skip
@@ -415,6 +416,7 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
         omega_out: Array,
         provisional: NDArray[np.bool_],
         elapsed: Array,
+        R_last: Array,
     ) -> tuple[int, float]:
         m_all = rows.shape[0]
         for c in range(3):
@@ -433,6 +435,7 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
         if m_all == 0 or h <= 0.0:
             if h > 0.0:
                 elapsed[0] += h
+                R_last[:, :] = R
             return STATUS_OK, 0.0
         # observer._end_warmup: provisional landmarks in view, p = x + R y, once
         if warmup > 0.0 and elapsed[0] >= warmup:
@@ -480,6 +483,7 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
                 m += 1
         if m == 0:
             elapsed[0] += h
+            R_last[:, :] = R
             return STATUS_OK, 0.0
         # observer.effective_gains
         k_R, k_v, k_x, k_p = params[P_K_R], params[P_K_V], params[P_K_X], params[P_K_P]
@@ -537,7 +541,21 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
         k_tilt, k_yaw, k_map, k_acc = (
             params[P_K_TILT], params[P_K_YAW], params[P_K_MAP], params[P_K_ACCEL]
         )  # fmt: skip
-        if k_tilt > 0.0 or k_yaw > 0.0 or k_map > 0.0 or k_acc > 0.0:
+        k_rot = params[P_K_ROT]
+        if k_tilt > 0.0 or k_yaw > 0.0 or k_map > 0.0 or k_acc > 0.0 or k_rot > 0.0:
+            rate = np.zeros(3)  # observer._body_rate: vee(A - A^T) / 2h, A = R_last^T R
+            if k_rot > 0.0:
+                A = np.empty((3, 3))
+                for a in range(3):
+                    for b in range(3):
+                        A[a, b] = (
+                            R_last[0, a] * R[0, b]
+                            + R_last[1, a] * R[1, b]
+                            + (R_last[2, a] * R[2, b])
+                        )
+                rate[0] = (A[2, 1] - A[1, 2]) / (2.0 * h)
+                rate[1] = (A[0, 2] - A[2, 0]) / (2.0 * h)
+                rate[2] = (A[1, 0] - A[0, 1]) / (2.0 * h)
             hb = h  # settled: h (settle / rho)^2 while the RMS innovation rho > settle
             settle = params[P_SETTLE]
             if settle > 0.0:
@@ -623,7 +641,22 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
             yaw = (hb * k_yaw) * (eps[0] * db[0] + eps[1] * db[1] + eps[2] * db[2])
             for c in range(3):
                 b_g[c] = b_g[c] - (hb * k_tilt) * wt[c] + yaw * db[c] + (hb * k_map) * eps[c]
-                b_a[c] = b_a[c] + (hb * k_acc) * wa[c]
+            if k_rot > 0.0:  # along gravity: the mean innovation; horizontal: the rotation
+                ds = (d[0] * s[0] + d[1] * s[1] + d[2] * s[2]) / m
+                wv = np.empty(3)  # R_new^T (d d.s/m)
+                wh = np.empty(3)  # R_new^T (s/m - d d.s/m)
+                for c in range(3):
+                    wv[c] = Rn[0, c] * (d[0] * ds) + Rn[1, c] * (d[1] * ds) + Rn[2, c] * (d[2] * ds)
+                    wh[c] = wa[c] - wv[c]
+                cr0 = rate[1] * wh[2] - rate[2] * wh[1]
+                cr1 = rate[2] * wh[0] - rate[0] * wh[2]
+                cr2 = rate[0] * wh[1] - rate[1] * wh[0]
+                b_a[0] = b_a[0] + (hb * k_acc) * wv[0] - (hb * k_rot) * cr0
+                b_a[1] = b_a[1] + (hb * k_acc) * wv[1] - (hb * k_rot) * cr1
+                b_a[2] = b_a[2] + (hb * k_acc) * wv[2] - (hb * k_rot) * cr2
+            else:
+                for c in range(3):
+                    b_a[c] = b_a[c] + (hb * k_acc) * wa[c]
             for vec, lim in ((b_g, params[P_GYRO_MAX]), (b_a, params[P_ACCEL_MAX])):
                 nrm = np.sqrt(vec[0] * vec[0] + vec[1] * vec[1] + vec[2] * vec[2])
                 if nrm > lim:  # observer._clamp
@@ -660,6 +693,7 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
         for c in range(3):
             omega_out[c] = omega[c]
         elapsed[0] += h
+        R_last[:, :] = R
         return STATUS_OK, h
 
     return kernel
@@ -669,7 +703,7 @@ def correct_frame_kernel() -> Callable[..., tuple[int, float]]:
     """The compiled ``observer.correct`` of one frame (numba, compiled on first use).
 
     ``kernel(R, v, x, p, b_g, b_a, rejected, rows, y, new, h, params, d, r_out, keep_out,
-    omega_out, provisional, elapsed) -> (status, h_used)`` updates ``R`` (3, 3),
+    omega_out, provisional, elapsed, R_last) -> (status, h_used)`` updates ``R`` (3, 3),
     ``v, x, b_g, b_a`` (3), ``p``
     (N, 3) and ``rejected`` (N,) int64 in place. ``rows`` (m,) int64 are the rows of
     ``p`` measured at ``y`` (m, 3), body frame; ``new`` (m,) marks the landmarks first
@@ -677,8 +711,9 @@ def correct_frame_kernel() -> Callable[..., tuple[int, float]]:
     kernel initialises first, as ``observer._add_landmarks``. ``params`` is
     :func:`pack_params`, ``d`` the unit gravity direction. Outputs: ``r_out`` (m, 3)
     the innovations before gating, ``keep_out`` (m,) the gate's verdict, ``omega_out``
-    (3) ``Omega_Delta``. ``provisional`` (N,) bool (the warm-up flags) and ``elapsed``
-    (1,) (the sum of the correction durations) are state, updated in place. ``h_used``
+    (3) ``Omega_Delta``. ``provisional`` (N,) bool (the warm-up flags), ``elapsed``
+    (1,) (the sum of the correction durations) and ``R_last`` (3, 3) (``R`` after the
+    last correction with ``h > 0``, zeros before) are state, updated in place. ``h_used``
     is ``h``, or 0.0 when nothing was corrected (no
     landmark, ``h <= 0`` — then ``r_out`` and ``keep_out`` are not written — or all
     gated out). ``status`` is :data:`STATUS_OK` or :data:`STATUS_INADMISSIBLE` (SUM form,
@@ -723,7 +758,7 @@ def correct_state(
     if not fresh and (m_all == 0 or h <= 0.0):
         empty = np.zeros((0, 3))
         if h > 0.0:
-            state = replace(state, elapsed=state.elapsed + h)
+            state = replace(state, elapsed=state.elapsed + h, R_last=state.R)
         return state, Correction(state.stamp_ns, ids, empty, np.zeros(3), 0.0, none, none)
     new = np.zeros(m_all, dtype=np.bool_)
     new[fresh] = True
@@ -734,6 +769,7 @@ def correct_state(
     flags = state.provisional if len(state.provisional) == n else np.zeros(n, dtype=np.bool_)
     provisional = np.concatenate([np.asarray(flags, dtype=np.bool_), np.zeros(grow, np.bool_)])
     elapsed = np.array([state.elapsed], dtype=np.float64)
+    R_last = np.array(state.R_last, dtype=np.float64).reshape(3, 3)
     R = np.array(state.R, dtype=np.float64)
     v = np.array(state.v, dtype=np.float64)
     x = np.array(state.x, dtype=np.float64)
@@ -747,7 +783,7 @@ def correct_state(
     d = settings.gravity.d
     status, h_used = correct_frame_kernel()(
         R, v, x, p, b_g, b_a, rejected, rows, y, new, float(h), packed, d, r, keep, omega,
-        provisional, elapsed,
+        provisional, elapsed, R_last,
     )  # fmt: skip
     if status == STATUS_INADMISSIBLE:
         raise ObserverError(
@@ -762,6 +798,7 @@ def correct_state(
         rejected=rejected,
         provisional=provisional,
         elapsed=float(elapsed[0]),
+        R_last=R_last,
     )
     if h <= 0.0:
         empty = np.zeros((0, 3))

@@ -69,7 +69,10 @@ class BiasSettings:
 
     ``k_tilt`` [1/s] integrates the paper's own attitude correction (in the body frame)
     into the gyro bias, ``k_yaw`` [1/s] the map misalignment about gravity, ``k_accel``
-    [1/s^2] the mean innovation into the accelerometer bias. The estimates are clamped
+    [1/s^2] the mean innovation into the accelerometer bias. ``k_rot`` [1/s^2] > 0
+    attributes the horizontal accelerometer bias by its correlation with the body
+    rotation, ``omega_b x R^T s_h / m``, and ``k_accel`` then integrates the component of
+    the mean innovation along gravity only. The estimates are clamped
     to ``gyro_max`` [rad/s] and ``accel_max`` [m/s^2] (anti-windup). ``settle`` [m]: a
     frame whose RMS innovation ``rho`` exceeds it integrates for ``h (settle/rho)^2``
     only, so the transient of a bad start does not wind the integrators up; 0: off.
@@ -79,13 +82,20 @@ class BiasSettings:
     k_yaw: float = 0.0
     k_map: float = 0.0
     k_accel: float = 0.0
+    k_rot: float = 0.0
     gyro_max: float = 0.2
     accel_max: float = 0.5
     settle: float = 0.0
 
     @property
     def enabled(self) -> bool:
-        return self.k_tilt > 0.0 or self.k_yaw > 0.0 or self.k_map > 0.0 or self.k_accel > 0.0
+        return (
+            self.k_tilt > 0.0
+            or self.k_yaw > 0.0
+            or self.k_map > 0.0
+            or self.k_accel > 0.0
+            or self.k_rot > 0.0
+        )
 
 
 @dataclass(frozen=True)
@@ -126,7 +136,9 @@ class ObserverState:
 
     ``ids[j]`` is the landmark id of row ``j`` of ``p`` (shape ``(N, 3)``), in the order
     the landmarks were discovered. ``rejected`` (gating) and ``provisional`` (warm-up)
-    are aligned with ``ids``; ``elapsed`` [s] is the sum of the correction durations ``h``.
+    are aligned with ``ids``; ``elapsed`` [s] is the sum of the correction durations ``h``;
+    ``R_last`` is ``R^`` after the last correction with ``h > 0`` (zeros: none yet), from
+    which the bias update ``k_rot`` takes the body rate.
     """
 
     stamp_ns: int
@@ -140,6 +152,7 @@ class ObserverState:
     rejected: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     provisional: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=np.bool_))
     elapsed: float = 0.0
+    R_last: Array = field(default_factory=lambda: np.zeros((3, 3)))
 
     def landmark_index(self) -> dict[int, int]:
         """Map from landmark id to its row in ``p``."""
@@ -332,6 +345,7 @@ def _update_biases(
     if not bias.enabled:
         return state.b_g, state.b_a
     s = r.sum(axis=0)
+    rate = _body_rate(state, h) if bias.k_rot > 0.0 else np.zeros(3)
     if bias.settle > 0.0:
         rho2 = float(np.mean(np.sum(r * r, axis=1)))
         if rho2 > bias.settle**2:
@@ -346,8 +360,29 @@ def _update_biases(
         + h * bias.k_yaw * float(eps @ d_body) * d_body
         + h * bias.k_map * eps
     )
-    b_a = state.b_a + h * bias.k_accel * (R_new.T @ (s / len(rows)))
+    mean = s / len(rows)
+    if bias.k_rot > 0.0:
+        # horizontal: -k_rot omega_b x R^T s_h; along gravity: the mean innovation
+        d = settings.gravity.d
+        along = d * float(d @ mean)
+        b_a = (
+            state.b_a
+            + h * bias.k_accel * (R_new.T @ along)
+            - h * bias.k_rot * np.cross(rate, R_new.T @ (mean - along))
+        )
+    else:
+        b_a = state.b_a + h * bias.k_accel * (R_new.T @ mean)
     return _clamp(b_g, bias.gyro_max), _clamp(b_a, bias.accel_max)
+
+
+def _body_rate(state: ObserverState, h: float) -> Array:
+    """The body rate since the last correction: ``vee(A - A^T) / (2 h)``, ``A = R_last^T R^``.
+
+    First order in the rotation (``sin`` of the angle for its axis); zero before the
+    first correction (``R_last = 0``).
+    """
+    A = state.R_last.T @ state.R
+    return np.array([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]]) / (2.0 * h)
 
 
 def _clamp(v: Array, limit: float) -> Array:
@@ -377,7 +412,7 @@ def correct(
     if m_all == 0 or h <= 0.0:
         empty = np.zeros((0, 3))
         if h > 0.0:
-            state = replace(state, elapsed=state.elapsed + h)
+            state = replace(state, elapsed=state.elapsed + h, R_last=state.R)
         return state, Correction(state.stamp_ns, ids, empty, np.zeros(3), 0.0, new_ids, none)
     index = state.landmark_index()
     rows = np.fromiter((index[int(i)] for i in ids), dtype=np.intp, count=m_all)
@@ -390,7 +425,7 @@ def correct(
     rows, r, y = rows[keep], r_all[keep], positions[keep]
     m = len(rows)
     if m == 0:
-        return replace(state, elapsed=state.elapsed + h), Correction(
+        return replace(state, elapsed=state.elapsed + h, R_last=state.R), Correction(
             state.stamp_ns, ids, r_all, np.zeros(3), 0.0, new_ids, rejected_ids
         )
     gains = effective_gains(settings, m)
@@ -415,5 +450,6 @@ def correct(
         b_g=b_g,
         b_a=b_a,
         elapsed=state.elapsed + h,
+        R_last=R_new,
     )
     return new, Correction(state.stamp_ns, ids, r_all, omega, h, new_ids, rejected_ids)

@@ -426,3 +426,50 @@ def test_warmup_zero_is_the_correction_without_it() -> None:
     for ids, y, h in _random_frames(rng, 6, 30):
         state, _ = correct(state, ids, y, h, on)
         assert not np.any(state.provisional)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.1, 30.0))
+def test_k_rot_attributes_the_horizontal_innovation_by_the_body_rate(
+    seed: int, k_rot: float
+) -> None:
+    """``k_rot > 0``: the mean innovation along gravity goes to ``b^_a`` (``k_accel``), the
+    horizontal part as ``-k_rot omega_b x R^T s_h``, with the body rate ``omega_b`` since the
+    last correction, ``vee(A - A^T) / 2h``, ``A = R_last^T R^`` (docs/observer.md, 5)."""
+    rng = np.random.default_rng(seed)
+    state, y = _frame_state()
+    phi = rng.normal(size=3) * 0.05
+    state = replace(state, R_last=state.R @ so3.exp(-phi), b_a=rng.normal(size=3) * 1e-3)
+    shifted = y + rng.normal(size=y.shape) * 0.05
+    bias = BiasSettings(k_accel=2.0, k_rot=k_rot, gyro_max=1e9, accel_max=1e9)
+    settings_ = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=bias)
+    h = 0.05
+    new, corr = correct(state, state.ids, shifted, h, settings_)
+    mean = corr.innovations.mean(axis=0)
+    d = ROS_GRAVITY.d
+    along = d * (d @ mean)
+    angle = float(np.linalg.norm(phi))
+    rate = np.sin(angle) * phi / angle / h
+    want = h * 2.0 * (new.R.T @ along) - h * k_rot * np.cross(rate, new.R.T @ (mean - along))
+    assert np.allclose(new.b_a - state.b_a, want, rtol=1e-9, atol=1e-15)
+    # no rotation since the last correction: only the component along gravity
+    still, corr = correct(replace(state, R_last=state.R), state.ids, shifted, h, settings_)
+    step = still.R @ (still.b_a - state.b_a)
+    assert np.allclose(np.cross(step, d), 0.0, atol=1e-15)
+    assert np.linalg.norm(step) > 0.0
+
+
+def test_r_last_is_the_attitude_after_each_correction() -> None:
+    """``R_last`` follows every correction with ``h > 0`` (also empty or gated-out frames),
+    not a frame of ``h = 0``; a new state has none (zeros: no body rate)."""
+    state, y = _frame_state()
+    assert not np.any(state.R_last)
+    settings_ = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=BiasSettings(k_rot=5.0))
+    new, _ = correct(state, state.ids, y + 0.1, 0.05, settings_)
+    assert np.array_equal(new.R_last, new.R)
+    assert not np.array_equal(new.R, state.R)
+    moved = replace(new, R=new.R @ so3.exp(np.array([0.0, 0.0, 0.01])))
+    same, _ = correct(moved, moved.ids, y, 0.0, settings_)
+    assert np.array_equal(same.R_last, new.R)
+    empty, _ = correct(moved, np.zeros(0, np.int64), np.zeros((0, 3)), 0.05, settings_)
+    assert np.array_equal(empty.R_last, moved.R)
