@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from lislam_cli import so3  # noqa: E402
+from lislam_cli.blockcore import compile_core  # noqa: E402
 from lislam_cli.config import InitialEstimate, RunConfig, load_config  # noqa: E402
 from lislam_cli.euroc import EurocScenario, load_euroc  # noqa: E402
 from lislam_cli.gains import ROS_GRAVITY  # noqa: E402
@@ -134,6 +135,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path)
     ap.add_argument("--no-logs", action="store_true", help="only the convergence fractions")
     args = ap.parse_args()
+    compile_core(RunConfig().observer)  # compile before timing (cached after the first time)
     euroc = args.euroc if (args.euroc / "imu0.csv").is_file() else None
     if euroc is None:
         print(f"note: no EuRoC data at {args.euroc}; figure8 only", file=sys.stderr)
