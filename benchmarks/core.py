@@ -9,8 +9,8 @@ samples between two frames at 200/20 Hz) and of 10,000. Frames: the reference
 against the compiled ``fastcore.correct_rows`` (paper's observer) for n = 5, 20, 100,
 1000 landmarks in a frame, with the cost per landmark to show the growth in n. The
 complete correction with lislam's defaults (bias and gate on): the reference against
-the compiled ``fastcore.correct_frame_kernel()`` called from Python, called in a numba
-loop (what a whole-block kernel does) and through ``fastcore.correct_state`` (the
+the compiled ``fastcorrect.correct_frame_kernel()`` called from Python, called in a numba
+loop (what a whole-block kernel does) and through ``fastcorrect.correct_state`` (the
 reference's interface). Last, what ``lislam run`` uses: ``blockcore.BlockEstimator``
 over a block of 200 Hz IMU samples (alone, then with 20 Hz frames of n landmarks),
 numpy reference against the compiled block loop. Every number is measured in this run
@@ -30,7 +30,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from lislam_cli import fastcore, observer, so3
+from lislam_cli import fastcore, fastcorrect, observer, so3
 from lislam_cli.blockcore import Block, BlockEstimator
 from lislam_cli.config import InitialEstimate, RunConfig
 from lislam_cli.events import LandmarkFrame
@@ -128,7 +128,7 @@ def frames(seconds: float) -> None:
 def _numba_loop() -> Callable[..., float]:
     import numba  # noqa: PLC0415
 
-    kernel = fastcore.correct_frame_kernel()
+    kernel = fastcorrect.correct_frame_kernel()
 
     def loop(count: int, *args: object) -> float:
         total = 0.0
@@ -143,7 +143,7 @@ def _numba_loop() -> Callable[..., float]:
 
 def complete(seconds: float) -> None:
     settings = RunConfig().observer
-    params = fastcore.pack_params(settings)
+    params = fastcorrect.pack_params(settings)
     print(
         "\ncomplete correction, lislam defaults (bias + gate) [frames/s] "
         "(target >= 1e5 at n = 20)\n"
@@ -167,7 +167,7 @@ def complete(seconds: float) -> None:
         r_ref = rate(ref, seconds)
         cells = [f"{r_ref:11,.0f}"]
         if fastcore.HAVE_NUMBA and loop is not None:
-            kernel = fastcore.correct_frame_kernel()
+            kernel = fastcorrect.correct_frame_kernel()
             args = (
                 R.copy(), np.zeros(3), x.copy(), p.copy(), np.zeros(3), np.zeros(3),
                 np.zeros(n, np.int64), ids, y, np.zeros(n, np.bool_), 0.05, params,
@@ -185,7 +185,7 @@ def complete(seconds: float) -> None:
                 return 1000
 
             def wrapped() -> int:
-                fastcore.correct_state(s0, ids, y, 0.05, settings, params)  # noqa: B023
+                fastcorrect.correct_state(s0, ids, y, 0.05, settings, params)  # noqa: B023
                 return 1
 
             for r in (rate(from_python, seconds), rate(in_numba, seconds), rate(wrapped, seconds)):

@@ -11,7 +11,7 @@ Two backends give the same result (tests: 1e-12):
 
 * ``numpy``: the reference — :class:`estimator.Estimator` one event at a time;
 * ``numba``: one compiled loop over the whole block (``observer.propagate``'s flow and
-  ``fastcore.correct_frame``), which is what makes a run as fast as reading the log.
+  ``fastcorrect.correct_frame_kernel``), which is what makes a run as fast as reading the log.
 
 The Python side of the compiled path only maps landmark ids to rows (new ids in the
 order the reference adds them) and checks duplicate ids.
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import fastcore
+from . import fastcore, fastcorrect
 from .config import InitialEstimate
 from .errors import ObserverError
 from .estimator import Estimator
@@ -242,7 +242,7 @@ class _Compiled:
 
     def __init__(self, settings: ObserverSettings, initial: InitialEstimate) -> None:
         self.settings = settings
-        self.params = fastcore.pack_params(settings)
+        self.params = fastcorrect.pack_params(settings)
         self.d = settings.gravity.d
         self.g = settings.gravity.vector
         self.R = np.array(initial.R, dtype=np.float64)

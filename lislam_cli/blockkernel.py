@@ -2,7 +2,7 @@
 
 Per event, in the block's order: an IMU sample propagates the estimate to its stamp
 (``observer.propagate``: the exact flow of the held input) and becomes the held input; a
-query propagates a copy; a frame propagates, then ``fastcore.correct_frame`` applies it
+query propagates a copy; a frame propagates, then ``fastcorrect.correct_frame_kernel`` applies it
 for ``h = min(t - t_last, max_correction_dt)``. The state arrays are updated in place.
 Return: 0, or 1 (inadmissible gains), or 2 (the estimate stopped being finite at event
 ``fail[0]``).
@@ -16,7 +16,7 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from . import fastcore
+from . import fastcore, fastcorrect
 
 __all__ = ["block_kernel"]
 
@@ -34,7 +34,7 @@ if fastcore.HAVE_NUMBA:  # pragma: no cover - depends on the environment
     def _jit(f: F) -> F:
         return numba.njit(cache=True)(f)  # type: ignore[return-value]
 
-    _correct_frame = fastcore.correct_frame_kernel()  # compiled on its first call
+    _correct_frame = fastcorrect.correct_frame_kernel()  # compiled on its first call
 
 else:  # pragma: no cover
 

@@ -1,4 +1,4 @@
-"""The compiled landmark frame (``fastcore.correct_state``) equals ``observer.correct``.
+"""The compiled landmark frame (``fastcorrect.correct_state``) equals ``observer.correct``.
 
 Sequences of frames with the state threaded through both (and propagated between frames
 by the one reference ``observer.propagate``): new and known ids, gating with outliers
@@ -28,7 +28,7 @@ from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 
-from lislam_cli import fastcore, observer, so3
+from lislam_cli import fastcore, fastcorrect, observer, so3
 from lislam_cli.config import RunConfig
 from lislam_cli.errors import ObserverError
 from lislam_cli.gains import Gains, Gravity
@@ -124,7 +124,7 @@ def _run(
     moved = np.zeros((pool, 3))
     ref = fast = start
     rejections = 0
-    params = fastcore.pack_params(settings)
+    params = fastcorrect.pack_params(settings)
     gated = settings.gate.factor > 0.0
     for k in range(frames):
         if rng.random() < 0.15:  # a landmark moves for good: rejected, then re-initialised
@@ -136,9 +136,9 @@ def _run(
         try:
             want = observer.correct(ref, ids, y, h, settings)
         except ObserverError as err:  # SUM form, too many landmarks for k_x < 0
-            _raises_same(err, lambda: fastcore.correct_state(fast, ids, y, h, settings, params))  # noqa: B023
+            _raises_same(err, lambda: fastcorrect.correct_state(fast, ids, y, h, settings, params))  # noqa: B023
             return rejections
-        have = fastcore.correct_state(fast, ids, y, h, settings, params)
+        have = fastcorrect.correct_state(fast, ids, y, h, settings, params)
         _same(have, want, k)
         rejections += len(want[1].rejected_ids) > 0
         gyro, accel = rng.normal(size=3) * 0.5, rng.normal(size=3) * 2.0 - settings.gravity.vector
@@ -269,7 +269,7 @@ def test_moved_landmark_rejected_then_reinitialised() -> None:
         y = _measure(ref, rows)
         y[2] += moved
         want = observer.correct(ref, ref.ids, y, 0.05, settings)
-        have = fastcore.correct_state(fast, fast.ids, y, 0.05, settings)
+        have = fastcorrect.correct_state(fast, fast.ids, y, 0.05, settings)
         _same(have, want, k)
         np.testing.assert_array_equal(want[1].rejected_ids, [102])
         ref, fast = want[0], have[0]
@@ -284,7 +284,7 @@ def test_every_landmark_gated_out() -> None:
     ref = fast = _state(2)
     y = _measure(ref, np.arange(2, dtype=np.int64)) + np.array([[1.0, 0, 0], [0, 1.1, 0]])
     want = observer.correct(ref, ref.ids, y, 0.05, settings)
-    have = fastcore.correct_state(fast, fast.ids, y, 0.05, settings)
+    have = fastcorrect.correct_state(fast, fast.ids, y, 0.05, settings)
     _same(have, want, 0)
     assert want[1].h == 0.0
     assert len(want[1].rejected_ids) == 2
@@ -299,7 +299,7 @@ def test_new_landmarks_initialised_whatever_h(init: LandmarkInit, h: float) -> N
     ids = np.array([101, 7, 100, 9], dtype=np.int64)
     y = np.random.default_rng(1).normal(size=(4, 3))
     want = observer.correct(ref, ids, y, h, settings)
-    have = fastcore.correct_state(fast, ids, y, h, settings)
+    have = fastcorrect.correct_state(fast, ids, y, h, settings)
     _same(have, want, 0)
     np.testing.assert_array_equal(have[1].new_ids, [7, 9])
 
@@ -308,13 +308,15 @@ def test_nothing_to_do_returns_the_state() -> None:
     settings = RunConfig().observer
     state = replace(_state(3), rejected=np.zeros(0, np.int64))  # as before gating existed
     for ids, h in ((np.zeros(0, np.int64), 0.05), (state.ids[:2], 0.0)):
-        got, corr = fastcore.correct_state(state, ids, _measure(state, ids - 100), h, settings)
+        got, corr = fastcorrect.correct_state(state, ids, _measure(state, ids - 100), h, settings)
         assert got is state or (h > 0.0 and got.elapsed == state.elapsed + h)  # only the clock
         want = observer.correct(state, ids, _measure(state, ids - 100), h, settings)
         _same((got, corr), want, 0)
     # an old state without counts: they start at zero
     want = observer.correct(state, state.ids, _measure(state, np.arange(3)), 0.05, settings)
-    have = fastcore.correct_state(state, state.ids, _measure(state, np.arange(3)), 0.05, settings)
+    have = fastcorrect.correct_state(
+        state, state.ids, _measure(state, np.arange(3)), 0.05, settings
+    )
     _same(have, want, 0)
 
 
@@ -326,12 +328,12 @@ def test_inadmissible_sum_gains_raise_the_same_error() -> None:
     with pytest.raises(ObserverError) as want:
         observer.correct(state, state.ids, y, 0.05, settings)
     with pytest.raises(ObserverError) as have:
-        fastcore.correct_state(state, state.ids, y, 0.05, settings)
+        fastcorrect.correct_state(state, state.ids, y, 0.05, settings)
     assert str(have.value) == str(want.value)
     assert "n = 4 landmarks" in str(have.value)
     # two landmarks are admissible (4 - 2 * 1.5 > 0)
     _same(
-        fastcore.correct_state(state, state.ids[:2], y[:2], 0.05, settings),
+        fastcorrect.correct_state(state, state.ids[:2], y[:2], 0.05, settings),
         observer.correct(state, state.ids[:2], y[:2], 0.05, settings),
         0,
     )
@@ -341,7 +343,7 @@ def test_duplicate_ids_raise_the_same_error() -> None:
     state = _state(2)
     ids = np.array([100, 100], dtype=np.int64)
     with pytest.raises(ObserverError, match="duplicate landmark ids in one frame"):
-        fastcore.correct_state(state, ids, np.zeros((2, 3)), 0.05, RunConfig().observer)
+        fastcorrect.correct_state(state, ids, np.zeros((2, 3)), 0.05, RunConfig().observer)
 
 
 def test_small_and_large_rotation_branches() -> None:
@@ -352,7 +354,7 @@ def test_small_and_large_rotation_branches() -> None:
     for h, offset in ((1e-9, 1e-3), (0.5, 3.0)):
         yy = y + offset
         _same(
-            fastcore.correct_state(state, state.ids, yy, h, settings),
+            fastcorrect.correct_state(state, state.ids, yy, h, settings),
             observer.correct(state, state.ids, yy, h, settings),
             0,
         )
@@ -360,23 +362,24 @@ def test_small_and_large_rotation_branches() -> None:
 
 def test_pack_params_layout() -> None:
     s = RunConfig().observer
-    p = fastcore.pack_params(s)
-    assert p.shape == (fastcore.NPARAMS,)
-    assert p[fastcore.P_FORM] == 1.0  # normalised
-    assert (p[fastcore.P_K_R], p[fastcore.P_K_V], p[fastcore.P_K_X], p[fastcore.P_K_P]) == (
+    p = fastcorrect.pack_params(s)
+    assert p.shape == (fastcorrect.NPARAMS,)
+    assert p[fastcorrect.P_FORM] == 1.0  # normalised
+    f = fastcorrect
+    assert (p[f.P_K_R], p[f.P_K_V], p[f.P_K_X], p[f.P_K_P]) == (
         s.gains.k_R, s.gains.k_v, s.gains.k_x, s.gains.k_p,
     )  # fmt: skip
-    assert p[fastcore.P_G] == s.gravity.magnitude
-    assert p[fastcore.P_INIT] == 0.0  # measurement
-    assert p[fastcore.P_K_MAP] == s.bias.k_map
-    assert p[fastcore.P_GATE_REINIT] == s.gate.reinit_after
+    assert p[fastcorrect.P_G] == s.gravity.magnitude
+    assert p[fastcorrect.P_INIT] == 0.0  # measurement
+    assert p[fastcorrect.P_K_MAP] == s.bias.k_map
+    assert p[fastcorrect.P_GATE_REINIT] == s.gate.reinit_after
 
 
 def test_kernel_called_from_numba_code() -> None:
     """What a whole-block kernel does: call the frame kernel in a compiled loop."""
     import numba  # noqa: PLC0415
 
-    kernel = fastcore.correct_frame_kernel()
+    kernel = fastcorrect.correct_frame_kernel()
 
     def body(frames: int, *args: object) -> float:
         total = 0.0
@@ -395,7 +398,7 @@ def test_kernel_called_from_numba_code() -> None:
         return (
             state.R.copy(), state.v.copy(), state.x.copy(), state.p.copy(), np.zeros(3),
             np.zeros(3), np.zeros(6, np.int64), np.arange(6, dtype=np.int64), y,
-            np.zeros(6, np.bool_), 0.05, fastcore.pack_params(settings), settings.gravity.d,
+            np.zeros(6, np.bool_), 0.05, fastcorrect.pack_params(settings), settings.gravity.d,
             np.zeros((6, 3)), np.zeros(6, np.bool_), np.zeros(3), np.zeros(6, np.bool_),
             np.zeros(1), np.zeros((3, 3)),
         )  # fmt: skip
