@@ -31,7 +31,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import yaml
+from mcap.reader import make_reader
 
 from . import __version__
 from . import collector as collecting
@@ -135,6 +137,36 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def _gravity_mismatch(path: Path, config: RunConfig) -> str | None:
+    """A warning when a log simulated by lislam records another gravity than the run's
+    (``sample_logs/paper.mcap`` is in the paper's convention, z down: its errors are
+    meaningless with the ROS default)."""
+    if not path.is_file():
+        return None
+    try:
+        with path.open("rb") as f:
+            for record in make_reader(f).iter_metadata():
+                if record.name != "lislam_simulation":
+                    continue
+                scenario = yaml.safe_load(record.metadata.get("scenario", "")) or {}
+                gravity = scenario.get("gravity") if isinstance(scenario, dict) else None
+                if gravity is None:
+                    return None
+                logged = np.asarray(gravity, dtype=np.float64).reshape(3)
+                run = config.observer.gravity.vector
+                if np.allclose(logged, run, rtol=1e-9, atol=1e-9):
+                    return None
+                return (
+                    f"{path} was simulated with gravity {logged.tolist()} but this run uses "
+                    f"{run.tolist()} (observer.gravity): the estimate and its errors are "
+                    "meaningless; set observer.gravity (sample_logs/paper.mcap: --config "
+                    "sample_logs/paper.yaml)"
+                )
+    except Exception:  # not an MCAP file with readable metadata: nothing to check
+        return None
+    return None
+
+
 def run_log(
     input_path: Path,
     output_path: Path | None = None,
@@ -209,6 +241,9 @@ def run_log(
                     f"{collector.late_truth} ground-truth samples completed after the reorder "
                     "window passed them: no errors at their stamps"
                 )
+            mismatch = _gravity_mismatch(input_path, config)
+            if mismatch is not None:
+                warnings.append(mismatch)
             partial: dict[str, str] = {}
             if damage is not None:
                 warnings.append(f"{input_path}: {damage.describe()}; read up to the damage")

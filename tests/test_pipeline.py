@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 
 from lislam_cli import collector, schemas
 from lislam_cli.collector import Collector
-from lislam_cli.config import RunConfig
+from lislam_cli.config import RunConfig, load_config
 from lislam_cli.errors import LogError
 from lislam_cli.evaluation import TruthState
 from lislam_cli.events import GroundTruthVelocity
@@ -102,3 +102,13 @@ def test_the_summary_gives_the_rms_after_the_transient(tmp_path: Path) -> None:
     assert e.settled_rms_reduced_attitude == pytest.approx(att, rel=1e-12)
     assert e.settled_rms_landmark == pytest.approx(lm, rel=1e-12)
     assert e.settled_rms_reduced_attitude < e.rms_reduced_attitude  # the transient is out
+
+
+def test_a_simulated_log_run_with_another_gravity_is_flagged(tmp_path: Path) -> None:
+    log = ROOT / "sample_logs" / "paper.mcap"  # the paper's convention, z down
+    wrong = run_log(log, tmp_path / "a.mcap", RunConfig())
+    assert any("simulated with gravity [0.0, 0.0, 9.81]" in w for w in wrong.warnings)
+    right = run_log(log, tmp_path / "b.mcap", load_config(ROOT / "sample_logs" / "paper.yaml"))
+    assert not any("gravity" in w for w in right.warnings)
+    fig8 = run_log(ROOT / "sample_logs" / "figure8.mcap", tmp_path / "c.mcap", RunConfig())
+    assert not any("gravity" in w for w in fig8.warnings)
