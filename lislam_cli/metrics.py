@@ -7,9 +7,12 @@
   base-space errors stay below their thresholds, since before that no transform
   explains the estimate); RMSE, mean, median, std, min, max. With ``se3``
   and ``sim3`` over all pairs it is what ``evo_ape -a`` / ``-as`` report (translation part).
-* RPE over distance and over time deltas, all pairs (as ``evo_rpe --all_pairs``): for
-  each ``i``, ``j`` is the first pair at least ``delta`` metres of true path (or seconds)
-  later; translation error ``|R^_i^T (x^_j - x^_i) - R_i^T (x_j - x_i)|`` and rotation
+* RPE over distance and over time deltas, all pairs: for each ``i``, ``j`` is the first
+  pair at least ``delta`` metres of true path (or seconds) later (``evo_rpe
+  --all_pairs`` instead takes the pair nearest to ``delta`` metres within a tolerance;
+  over time with equally spaced stamps both are every ``(i, i + k)``, and agree with
+  ``evo_rpe --delta k --delta_unit f --all_pairs``, tested); translation error
+  ``|R^_i^T (x^_j - x^_i) - R_i^T (x_j - x_i)|`` and rotation
   error the angle of ``(R_i^T R_j)^T (R^_i^T R^_j)``. Invariant under any rigid
   transform of the estimate, so no alignment is needed.
 * Map error: ``|p_i - S(p^_i)|`` of the final estimated map, ids in the true map.

@@ -22,7 +22,7 @@ from lislam_cli.alignment import AlignmentMethod
 from lislam_cli.cli import app
 from lislam_cli.errors import OutputError
 from lislam_cli.export import export_tum
-from lislam_cli.metrics import evaluate
+from lislam_cli.metrics import evaluate, pair_poses, rpe_errors
 from lislam_cli.trajectory import quaternions_to_matrices, read_run
 
 runner = CliRunner()
@@ -104,3 +104,31 @@ def test_ate_agrees_with_evo_ape(which: str, tmp_path: Path) -> None:
         theirs = _evo_rmse(evo, files.truth, files.estimate, flags, tmp_path)
         ours = ev.ate[method].rmse
         assert ours == pytest.approx(theirs, rel=1e-6), (method, ours, theirs)
+
+
+@pytest.mark.parametrize(("relation", "unit"), [("trans_part", 1.0), ("angle_deg", np.pi / 180)])
+def test_rpe_over_time_agrees_with_evo_rpe_over_frames(
+    relation: str, unit: float, tmp_path: Path
+) -> None:
+    """With equally spaced stamps (200 Hz), 1 s is 200 frames: every pair (i, i + 200)
+    in both (``evo_rpe --delta 200 --delta_unit f --all_pairs``)."""
+    evo = str(Path(_evo_ape()).with_name("evo_rpe"))
+    run = read_run(figure8_output())
+    files = export_tum(run, tmp_path)
+    assert files.truth is not None
+    zip_path = tmp_path / f"rpe-{relation}.zip"
+    env = {**os.environ, "HOME": str(tmp_path), "MPLBACKEND": "Agg"}
+    subprocess.run(
+        [evo, "tum", str(files.truth), str(files.estimate), "--delta", "200",
+         "--delta_unit", "f", "--all_pairs", "--pose_relation", relation,
+         "--save_results", str(zip_path), "--no_warnings"],
+        check=True, capture_output=True, env=env, timeout=120,
+    )  # fmt: skip
+    with zipfile.ZipFile(zip_path) as z:
+        theirs = float(json.loads(z.read("stats.json"))["rmse"])
+    assert run.truth is not None
+    pairs = pair_poses(run.estimate, run.truth, 0.01)
+    trans, rot = rpe_errors(pairs.estimate, pairs.truth, 1.0, "time")
+    assert len(trans) == len(pairs) - 200
+    ours = float(np.sqrt(np.mean((trans if relation == "trans_part" else rot) ** 2))) / unit
+    assert ours == pytest.approx(theirs, rel=1e-6)
