@@ -137,6 +137,14 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def _mcap_storage(path: Path) -> Path | None:
+    """The one MCAP file of a log: the file itself, or a ROS 2 bag's only ``.mcap``."""
+    if path.is_file():
+        return path if path.suffix == ".mcap" else None
+    files = sorted(path.glob("*.mcap"))
+    return files[0] if len(files) == 1 else None
+
+
 def _gravity_mismatch(path: Path, config: RunConfig) -> str | None:
     """A warning when a log simulated by lislam records another gravity than the run's
     (``sample_logs/paper.mcap`` is in the paper's convention, z down: its errors are
@@ -210,10 +218,11 @@ def run_log(
             raw_reader = reader if isinstance(reader, LogReader) and reader.cdr else None
             read = Read(reader, inputs, feed, raw_reader, topics, infos, input_path)
             chunked = None
-            if raw_reader is not None and raw_reader.format == "mcap" and CHUNKED_READ:
+            storage = _mcap_storage(input_path) if raw_reader is not None else None
+            if storage is not None and CHUNKED_READ:
                 types = {t: infos[t].msgtype for t in roles}
                 if chunk_readable(topics, types):
-                    chunked = open_chunked(input_path)
+                    chunked = open_chunked(storage)
             if chunked is not None and raw_reader is not None:
                 try:
                     done = ChunkRead(chunked, raw_reader, read).all(counts, total, progress)
