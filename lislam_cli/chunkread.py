@@ -112,7 +112,9 @@ class ChunkRead:
         for cid, (topic, msgtype) in chunked.channels.items():
             if topic not in roles:
                 continue
-            self.topic[cid], self.msgtype[cid] = topic, schemas.normalize_msgtype(msgtype)
+            # the type the log reader decodes the topic with (a channel may name no schema)
+            known = read.infos[topic].msgtype if topic in read.infos else msgtype
+            self.topic[cid], self.msgtype[cid] = topic, schemas.normalize_msgtype(known)
             role = roles[topic]
             if role == "imu":
                 self.code[cid] = _IMU

@@ -97,6 +97,7 @@ class Read:
         self.raw_reader = raw_reader
         self.topics = topics
         self.roles = topics.roles()
+        self.infos = infos
         self.path = path
         self.window_ns = int(inputs.config.reorder_window * 1e9)
         pose_type = None if topics.ground_truth_pose is None else infos[topics.ground_truth_pose]
