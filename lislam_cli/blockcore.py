@@ -257,6 +257,7 @@ class _Compiled:
         self.provisional = np.zeros(16, dtype=np.bool_)
         self.elapsed = np.zeros(1)  # the sum of the correction durations [s]
         self.R_last = np.zeros((3, 3))  # R after the last correction (zeros: none yet)
+        self.excitation = np.zeros((3, 3))  # the k_rot regression's averaged information
         self.ids: list[int] = []
         self.rows: dict[int, int] = {}
 
@@ -335,7 +336,7 @@ class _Compiled:
             block.query_stamps, f_stamps, applied, offsets, det_rows, det_new, det_y,
             n_after, snap_off,
             self.R, self.v, self.x, self.p, self.b, self.rejected, self.provisional, self.elapsed,
-            self.R_last, self.inp, self.clock,
+            self.R_last, self.excitation, self.inp, self.clock,
             self.params, self.d, self.g, self.settings.max_correction_dt,
             out.imu_R, out.imu_v, out.imu_x, out.query_R, out.query_v, out.query_x,
             out.query_valid, out.query_frame, out.r, out.keep, out.has_r, out.omega,

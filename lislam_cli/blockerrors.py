@@ -83,7 +83,8 @@ def block_errors(
     g = settings.gravity.magnitude
     R_Et = R @ np.swapaxes(truth_R, 1, 2)  # R_E^T = R^ R^T
     eta = R_Et @ d
-    reduced = np.arccos(np.clip(eta @ d, -1.0, 1.0))
+    # arccos(d . eta) as atan2(|d x eta|, d . eta): the same angle, well conditioned near 0
+    reduced = np.arctan2(np.linalg.norm(np.cross(eta, d), axis=1), eta @ d)
     body_true = np.einsum("kji,kj->ki", truth_R, truth_v)
     body_hat = np.einsum("kji,kj->ki", R, v)
     body_v = np.linalg.norm(body_true - body_hat, axis=1)

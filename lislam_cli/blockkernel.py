@@ -133,7 +133,7 @@ def kernel(
     query_stamps: Ints, frame_stamps: Ints, applied: Bools, offsets: Ints, det_rows: Ints,
     det_new: Bools, det_y: Array, n_after: Ints, snap_off: Ints,
     R: Array, v: Array, x: Array, p: Array, b: Array, rejected: Ints, provisional: Bools,
-    elapsed: Array, R_last: Array, inp: Array, clock: Ints,
+    elapsed: Array, R_last: Array, excitation: Array, inp: Array, clock: Ints,
     params: Array, d: Array, g: Array, max_dt: float,
     imu_R: Array, imu_v: Array, imu_x: Array, query_R: Array, query_v: Array, query_x: Array,
     query_valid: Bools, query_frame: Ints, r_out: Array, keep_out: Bools, has_r: Bools,
@@ -186,6 +186,7 @@ def kernel(
                 R, v, x, p[:n], b[0:3], b[3:6], rejected[:n], det_rows[lo:hi],
                 det_y[lo:hi], det_new[lo:hi], h, params, d,
                 r_out[lo:hi], keep_out[lo:hi], omega_out[j], provisional[:n], elapsed, R_last,
+                excitation,
             )  # fmt: skip
             if status != 0:
                 fail[0] = e

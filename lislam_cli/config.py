@@ -37,7 +37,14 @@ Array = NDArray[np.float64]
 DEFAULT_GAINS = Gains(k_R=2.0, k_v=6.0, k_x=2.0, k_p=4.0)
 # Chosen on semi-real EuRoC logs (benchmarks/robustness.py, docs/robustness.md).
 DEFAULT_BIAS = BiasSettings(
-    k_tilt=0.1, k_map=0.3, k_accel=1.0, k_rot=10.0, gyro_max=0.2, accel_max=0.5, settle=0.1
+    k_tilt=0.1,
+    k_map=0.3,
+    k_accel=1.0,
+    k_rot=10.0,
+    gyro_max=0.2,
+    accel_max=0.5,
+    settle=0.1,
+    rot_after=5.0,
 )
 DEFAULT_GATE = GateSettings(factor=5.0, min_distance=0.5, reinit_after=3)
 DEFAULT_WARMUP = 15.0  # [s] landmarks seen before are re-initialised after it
@@ -114,6 +121,9 @@ class RunConfig:
                     "gyro_max": obs.bias.gyro_max,
                     "accel_max": obs.bias.accel_max,
                     "settle": obs.bias.settle,
+                    "rot_window": obs.bias.rot_window,
+                    "rot_ref": obs.bias.rot_ref,
+                    "rot_after": obs.bias.rot_after,
                 },
                 "gate": {
                     "factor": obs.gate.factor,
@@ -188,7 +198,10 @@ def _gains(data: Mapping[str, Any]) -> Gains:
 
 
 def _bias(data: Mapping[str, Any]) -> BiasSettings:
-    names = ("k_tilt", "k_yaw", "k_map", "k_accel", "k_rot", "gyro_max", "accel_max", "settle")
+    names = (
+        "k_tilt", "k_yaw", "k_map", "k_accel", "k_rot", "gyro_max", "accel_max", "settle",
+        "rot_window", "rot_ref", "rot_after",
+    )  # fmt: skip
     _check_keys("observer.bias", data, set(names))
     values = {
         n: _number(f"observer.bias.{n}", data.get(n, getattr(DEFAULT_BIAS, n))) for n in names
@@ -196,6 +209,8 @@ def _bias(data: Mapping[str, Any]) -> BiasSettings:
     for n, value in values.items():
         if value < 0.0:
             raise ConfigError(f"config key observer.bias.{n} must be >= 0, got {value}")
+    if values["rot_window"] > 0.0 and values["rot_ref"] <= 0.0:
+        raise ConfigError("config key observer.bias.rot_ref must be > 0 when rot_window > 0")
     return BiasSettings(**values)
 
 

@@ -70,7 +70,8 @@ def instant_errors(
     d = settings.gravity.d
     R_E = truth.R @ estimate.R.T
     eta = R_E.T @ d
-    reduced = float(np.arccos(np.clip(eta @ d, -1.0, 1.0)))
+    # arccos(d . eta) as atan2(|d x eta|, d . eta): the same angle, well conditioned near 0
+    reduced = float(np.arctan2(np.linalg.norm(np.cross(eta, d)), eta @ d))
     body_v = float(np.linalg.norm(truth.R.T @ truth.v - estimate.R.T @ estimate.v))
     ids, est_p, true_p = _matched(estimate, true_map, settings)
     if len(ids):

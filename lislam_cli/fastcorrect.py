@@ -51,7 +51,9 @@ P_K_TILT, P_K_YAW, P_K_MAP, P_K_ACCEL, P_GYRO_MAX, P_ACCEL_MAX = 7, 8, 9, 10, 11
 P_GATE_FACTOR, P_GATE_MIN, P_GATE_REINIT = 13, 14, 15
 P_WARMUP, P_SETTLE = 16, 17  # observer warm-up [s], bias settle [m]
 P_K_ROT = 18  # accelerometer bias from the rotation correlation [1/s^2]
-NPARAMS = 19
+P_ROT_WINDOW, P_ROT_REF = 19, 20  # its excitation normalisation: window [s], rate [rad/s]
+P_ROT_AFTER = 21  # the k_rot step only once elapsed >= rot_after [s]
+NPARAMS = 22
 
 
 def pack_params(settings: ObserverSettings) -> Array:
@@ -60,7 +62,8 @@ def pack_params(settings: ObserverSettings) -> Array:
     Layout (``P_*`` indices): form (0 sum, 1 normalised), ``k_R, k_v, k_x, k_p``, gravity
     magnitude ``g``, landmark init (0 measurement, 1 zero), ``k_tilt, k_yaw, k_map,
     k_accel, gyro_max, accel_max``, gate ``factor, min_distance, reinit_after``, the
-    warm-up ``warmup`` [s], the bias ``settle`` [m] and ``k_rot``. The
+    warm-up ``warmup`` [s], the bias ``settle`` [m], ``k_rot``, ``rot_window``,
+    ``rot_ref`` and ``rot_after``. The
     gravity direction ``d`` (``settings.gravity.d``) is the kernel's own argument.
     """
     g, b, gate = settings.gains, settings.bias, settings.gate
@@ -72,7 +75,8 @@ def pack_params(settings: ObserverSettings) -> Array:
             1.0 if settings.landmark_init is LandmarkInit.ZERO else 0.0,
             b.k_tilt, b.k_yaw, b.k_map, b.k_accel, b.gyro_max, b.accel_max,
             gate.factor, gate.min_distance, float(gate.reinit_after),
-            settings.warmup, b.settle, b.k_rot,
+            settings.warmup, b.settle, b.k_rot, b.rot_window, b.rot_ref,
+            b.rot_after,
         ],
         dtype=np.float64,
     )  # fmt: skip
@@ -99,6 +103,7 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
         provisional: NDArray[np.bool_],
         elapsed: Array,
         R_last: Array,
+        excitation: Array,
     ) -> tuple[int, float]:
         m_all = rows.shape[0]
         for c in range(3):
@@ -330,12 +335,50 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
                 for c in range(3):
                     wv[c] = Rn[0, c] * (d[0] * ds) + Rn[1, c] * (d[1] * ds) + Rn[2, c] * (d[2] * ds)
                     wh[c] = wa[c] - wv[c]
-                cr0 = rate[1] * wh[2] - rate[2] * wh[1]
-                cr1 = rate[2] * wh[0] - rate[0] * wh[2]
-                cr2 = rate[0] * wh[1] - rate[1] * wh[0]
-                b_a[0] = b_a[0] + (hb * k_acc) * wv[0] - (hb * k_rot) * cr0
-                b_a[1] = b_a[1] + (hb * k_acc) * wv[1] - (hb * k_rot) * cr1
-                b_a[2] = b_a[2] + (hb * k_acc) * wv[2] - (hb * k_rot) * cr2
+                cr = np.empty(3)
+                cr[0] = rate[1] * wh[2] - rate[2] * wh[1]
+                cr[1] = rate[2] * wh[0] - rate[0] * wh[2]
+                cr[2] = rate[0] * wh[1] - rate[1] * wh[0]
+                window = params[P_ROT_WINDOW]
+                if window > 0.0:  # observer._excitation, then cr = w^2 (E + w^2 I)^-1 cr
+                    u = np.empty(3)  # d_b x omega_b
+                    u[0] = db[1] * rate[2] - db[2] * rate[1]
+                    u[1] = db[2] * rate[0] - db[0] * rate[2]
+                    u[2] = db[0] * rate[1] - db[1] * rate[0]
+                    w2 = rate[0] * rate[0] + rate[1] * rate[1] + rate[2] * rate[2]
+                    alpha = 1.0 - np.exp(-h / window)
+                    lam = params[P_ROT_REF] ** 2
+                    A = np.empty((3, 3))
+                    for a in range(3):
+                        for b in range(3):
+                            hth = (w2 if a == b else 0.0) - rate[a] * rate[b] - u[a] * u[b]
+                            excitation[a, b] = excitation[a, b] + alpha * (hth - excitation[a, b])
+                            A[a, b] = excitation[a, b] + (lam if a == b else 0.0)
+                    z = np.zeros(3)  # solve A z = cr: Gaussian elimination, partial pivoting
+                    for col in range(3):
+                        piv = col
+                        for r in range(col + 1, 3):
+                            if abs(A[r, col]) > abs(A[piv, col]):
+                                piv = r
+                        if piv != col:
+                            for b in range(3):
+                                A[col, b], A[piv, b] = A[piv, b], A[col, b]
+                            cr[col], cr[piv] = cr[piv], cr[col]
+                        for r in range(col + 1, 3):
+                            f = A[r, col] / A[col, col]
+                            for b in range(col, 3):
+                                A[r, b] -= f * A[col, b]
+                            cr[r] -= f * cr[col]
+                    for r in range(2, -1, -1):
+                        acc = cr[r]
+                        for b in range(r + 1, 3):
+                            acc -= A[r, b] * z[b]
+                        z[r] = acc / A[r, r]
+                    for c in range(3):
+                        cr[c] = lam * z[c]
+                k_on = k_rot if elapsed[0] >= params[P_ROT_AFTER] else 0.0
+                for c in range(3):
+                    b_a[c] = b_a[c] + (hb * k_acc) * wv[c] - (hb * k_on) * cr[c]
             else:
                 for c in range(3):
                     b_a[c] = b_a[c] + (hb * k_acc) * wa[c]
@@ -385,7 +428,7 @@ def correct_frame_kernel() -> Callable[..., tuple[int, float]]:
     """The compiled ``observer.correct`` of one frame (numba, compiled on first use).
 
     ``kernel(R, v, x, p, b_g, b_a, rejected, rows, y, new, h, params, d, r_out, keep_out,
-    omega_out, provisional, elapsed, R_last) -> (status, h_used)`` updates ``R`` (3, 3),
+    omega_out, provisional, elapsed, R_last, excitation) -> (status, h_used)`` updates ``R`` (3, 3),
     ``v, x, b_g, b_a`` (3), ``p``
     (N, 3) and ``rejected`` (N,) int64 in place. ``rows`` (m,) int64 are the rows of
     ``p`` measured at ``y`` (m, 3), body frame; ``new`` (m,) marks the landmarks first
@@ -394,8 +437,9 @@ def correct_frame_kernel() -> Callable[..., tuple[int, float]]:
     :func:`pack_params`, ``d`` the unit gravity direction. Outputs: ``r_out`` (m, 3)
     the innovations before gating, ``keep_out`` (m,) the gate's verdict, ``omega_out``
     (3) ``Omega_Delta``. ``provisional`` (N,) bool (the warm-up flags), ``elapsed``
-    (1,) (the sum of the correction durations) and ``R_last`` (3, 3) (``R`` after the
-    last correction with ``h > 0``, zeros before) are state, updated in place. ``h_used``
+    (1,) (the sum of the correction durations), ``R_last`` (3, 3) (``R`` after the
+    last correction with ``h > 0``, zeros before) and ``excitation`` (3, 3) (the
+    averaged information of the ``k_rot`` regression) are state, updated in place. ``h_used``
     is ``h``, or 0.0 when nothing was corrected (no
     landmark, ``h <= 0`` — then ``r_out`` and ``keep_out`` are not written — or all
     gated out). ``status`` is :data:`STATUS_OK` or :data:`STATUS_INADMISSIBLE` (SUM form,
@@ -454,6 +498,7 @@ def correct_state(
     provisional = np.concatenate([np.asarray(flags, dtype=np.bool_), np.zeros(grow, np.bool_)])
     elapsed = np.array([state.elapsed], dtype=np.float64)
     R_last = np.array(state.R_last, dtype=np.float64).reshape(3, 3)
+    excitation = np.array(state.excitation, dtype=np.float64).reshape(3, 3)
     R = np.array(state.R, dtype=np.float64)
     v = np.array(state.v, dtype=np.float64)
     x = np.array(state.x, dtype=np.float64)
@@ -467,7 +512,7 @@ def correct_state(
     d = settings.gravity.d
     status, h_used = correct_frame_kernel()(
         R, v, x, p, b_g, b_a, rejected, rows, y, new, float(h), packed, d, r, keep, omega,
-        provisional, elapsed, R_last,
+        provisional, elapsed, R_last, excitation,
     )  # fmt: skip
     if status == STATUS_INADMISSIBLE:
         raise ObserverError(
@@ -490,5 +535,5 @@ def correct_state(
     rejected_ids = ids[~keep]
     if h_used == 0.0:  # every landmark gated out
         return grown, Correction(state.stamp_ns, ids, r, omega, 0.0, new_ids, rejected_ids)
-    after = replace(grown, R=R, v=v, x=x, b_g=b_g, b_a=b_a)
+    after = replace(grown, R=R, v=v, x=x, b_g=b_g, b_a=b_a, excitation=excitation)
     return after, Correction(state.stamp_ns, ids, r, omega, float(h), new_ids, rejected_ids)

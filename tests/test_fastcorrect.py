@@ -68,7 +68,7 @@ def _same(
     np.testing.assert_array_equal(fs.rejected, rs.rejected)
     np.testing.assert_array_equal(_flags(fs), _flags(rs))
     assert fs.elapsed == pytest.approx(rs.elapsed, rel=1e-14, abs=1e-15)
-    for name in ("R", "v", "x", "p", "b_g", "b_a", "R_last"):
+    for name in ("R", "v", "x", "p", "b_g", "b_a", "R_last", "excitation"):
         _close(getattr(fs, name), getattr(rs, name), f"frame {k}: state.{name}")
     assert fc.stamp_ns == rc.stamp_ns
     assert fc.h == rc.h, f"frame {k}: h"
@@ -197,6 +197,15 @@ def _settings(draw: st.DrawFn, tame: bool = True) -> ObserverSettings:
     # drawn last, so that the examples drawn before k_rot existed are still drawn
     if draw(st.booleans()):  # the rotation-correlated accelerometer bias (and with it on)
         bias = replace(bias, k_rot=draw(st.floats(0.1, 30.0)))
+    # drawn after k_rot, so that the examples drawn before they existed are still drawn
+    if bias.k_rot > 0.0 and draw(st.booleans()):  # the excitation normalisation
+        bias = replace(
+            bias,
+            rot_window=draw(st.floats(0.05, 10.0)),
+            rot_ref=draw(st.floats(0.05, 2.0)),
+        )
+    if bias.k_rot > 0.0 and draw(st.booleans()):  # the k_rot step started late
+        bias = replace(bias, rot_after=draw(st.sampled_from([0.05, 0.2, 0.6])))
     return ObserverSettings(
         Gains(k_R, k_v, k_x, k_p),
         gravity,
@@ -400,7 +409,7 @@ def test_kernel_called_from_numba_code() -> None:
             np.zeros(3), np.zeros(6, np.int64), np.arange(6, dtype=np.int64), y,
             np.zeros(6, np.bool_), 0.05, fastcorrect.pack_params(settings), settings.gravity.d,
             np.zeros((6, 3)), np.zeros(6, np.bool_), np.zeros(3), np.zeros(6, np.bool_),
-            np.zeros(1), np.zeros((3, 3)),
+            np.zeros(1), np.zeros((3, 3)), np.zeros((3, 3)),
         )  # fmt: skip
 
     in_numba, from_python = arrays(), arrays()
@@ -412,5 +421,7 @@ def test_kernel_called_from_numba_code() -> None:
     for j, name in enumerate(("R", "v", "x", "p", "b_g", "b_a")):
         np.testing.assert_array_equal(in_numba[j], from_python[j])
         _close(np.asarray(from_python[j]), getattr(ref, name), name)
+    np.testing.assert_array_equal(in_numba[-2], from_python[-2])
+    _close(np.asarray(from_python[-2]), ref.R_last, "R_last")
     np.testing.assert_array_equal(in_numba[-1], from_python[-1])
-    _close(np.asarray(from_python[-1]), ref.R_last, "R_last")
+    _close(np.asarray(from_python[-1]), ref.excitation, "excitation")

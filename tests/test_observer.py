@@ -459,6 +459,65 @@ def test_k_rot_attributes_the_horizontal_innovation_by_the_body_rate(
     assert np.linalg.norm(step) > 0.0
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.1, 30.0), st.floats(0.05, 2.0), st.floats(0.5, 20.0))
+def test_rot_window_scales_the_k_rot_step_by_the_excitation(
+    seed: int, k_rot: float, ref: float, window: float
+) -> None:
+    """``rot_window > 0``: ``E <- E + alpha (H^T H - E)``, ``alpha = 1 - exp(-h/window)``,
+    ``H^T H = |w|^2 I - w w^T - u u^T`` (``u = d_b x w``, ``d_b = R^T d``: ``H = P_h [w]x``),
+    and the horizontal step is ``w_ref^2 (E + w_ref^2 I)^-1`` times the plain one."""
+    rng = np.random.default_rng(seed)
+    state, y = _frame_state()
+    phi = rng.normal(size=3) * 0.05
+    E0 = rng.normal(size=(3, 3)) * 0.1
+    E0 = E0 @ E0.T
+    state = replace(state, R_last=state.R @ so3.exp(-phi), excitation=E0)
+    shifted = y + rng.normal(size=y.shape) * 0.05
+    plain = BiasSettings(k_rot=k_rot, gyro_max=1e9, accel_max=1e9)
+    norm = replace(plain, rot_window=window, rot_ref=ref)
+    h = 0.05
+    a, _ = correct(
+        state, state.ids, shifted, h, ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=plain)
+    )
+    b, _ = correct(
+        state, state.ids, shifted, h, ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=norm)
+    )
+    assert np.array_equal(a.excitation, E0)  # rot_window = 0: the state is left alone
+    angle = float(np.linalg.norm(phi))
+    rate = np.sin(angle) * phi / angle / h
+    d_b = b.R.T @ ROS_GRAVITY.d
+    P_h = np.eye(3) - np.outer(d_b, d_b)
+    H = P_h @ so3.hat(rate)
+    alpha = 1.0 - np.exp(-h / window)
+    E = E0 + alpha * (H.T @ H - E0)
+    assert np.allclose(b.excitation, E, rtol=1e-9, atol=1e-14)
+    G = ref**2 * np.linalg.inv(E + ref**2 * np.eye(3))
+    assert np.allclose(b.b_a - state.b_a, G @ (a.b_a - state.b_a), rtol=1e-9, atol=1e-15)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.01, 10.0))
+def test_rot_after_starts_the_k_rot_step_late(seed: int, after: float) -> None:
+    """``rot_after``: no ``k_rot`` step while ``elapsed < rot_after`` (only the component
+    along gravity, ``k_accel``), the plain one from then on."""
+    rng = np.random.default_rng(seed)
+    state, y = _frame_state()
+    phi = rng.normal(size=3) * 0.05
+    state = replace(state, R_last=state.R @ so3.exp(-phi))
+    shifted = y + rng.normal(size=y.shape) * 0.05
+    late = BiasSettings(k_accel=2.0, k_rot=5.0, gyro_max=1e9, accel_max=1e9, rot_after=after)
+    now = replace(late, rot_after=0.0)
+    on = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=late)
+    early, _ = correct(replace(state, elapsed=0.99 * after), state.ids, shifted, 0.05, on)
+    step = early.R @ (early.b_a - state.b_a)
+    assert np.allclose(np.cross(step, ROS_GRAVITY.d), 0.0, atol=1e-15)
+    then, _ = correct(replace(state, elapsed=after), state.ids, shifted, 0.05, on)
+    ref, _ = correct(replace(state, elapsed=after), state.ids, shifted, 0.05, replace(on, bias=now))
+    assert np.array_equal(then.b_a, ref.b_a)
+    assert not np.allclose(then.b_a, early.b_a)
+
+
 def test_r_last_is_the_attitude_after_each_correction() -> None:
     """``R_last`` follows every correction with ``h > 0`` (also empty or gated-out frames),
     not a frame of ``h = 0``; a new state has none (zeros: no body rate)."""
