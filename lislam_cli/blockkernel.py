@@ -11,12 +11,13 @@ Return: 0, or 1 (inadmissible gains), or 2 (the estimate stopped being finite at
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-from . import fastcore, fastcorrect
+from . import fastcore, fastcorrect, kernelcache
 
 __all__ = ["block_kernel"]
 
@@ -205,6 +206,14 @@ def kernel(
                 fail[0] = e
                 return 2
     return 0
+
+
+_HERE = Path(__file__).resolve().parent
+#: What the compiled loop is built from: its cache is flushed when any of them changes.
+SOURCES = tuple(_HERE / name for name in ("blockkernel.py", "fastcorrect.py", "fastcore.py"))
+
+if fastcore.HAVE_NUMBA:  # pragma: no cover - depends on the environment
+    kernelcache.refresh((kernel, flow, advance, finite), SOURCES)
 
 
 def block_kernel() -> Callable[..., int]:

@@ -14,10 +14,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernelcache
 from .errors import ObserverError
 from .fastcore import _SMALL, HAVE_NUMBA, _compiled
 from .observer import (
@@ -454,6 +456,8 @@ def correct_frame_kernel() -> Callable[..., tuple[int, float]]:
         import numba  # noqa: PLC0415 - only with the compiled backend
 
         kernel = _compiled["correct_frame"] = numba.njit(cache=True)(_frame_source())
+        here = Path(__file__).resolve().parent
+        kernelcache.refresh([kernel], (here / "fastcorrect.py", here / "fastcore.py"))
     return kernel
 
 
