@@ -172,7 +172,7 @@ def complete(seconds: float) -> None:
                 R.copy(), np.zeros(3), x.copy(), p.copy(), np.zeros(3), np.zeros(3),
                 np.zeros(n, np.int64), ids, y, np.zeros(n, np.bool_), 0.05, params,
                 settings.gravity.d, np.zeros((n, 3)), np.zeros(n, np.bool_), np.zeros(3),
-                np.zeros(n, np.bool_), np.zeros(1),
+                np.zeros(n, np.bool_), np.zeros(1), np.zeros((3, 3)), np.zeros((3, 3)),
             )  # fmt: skip
 
             def from_python() -> int:
