@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from lislam_cli import collector, schemas
+from lislam_cli import collector, fastcore, schemas
 from lislam_cli.collector import Collector
 from lislam_cli.config import RunConfig, load_config
 from lislam_cli.errors import LogError
@@ -17,6 +18,7 @@ from lislam_cli.evaluation import TruthState
 from lislam_cli.events import GroundTruthVelocity
 from lislam_cli.groundtruth import MAX_PENDING_VELOCITIES, BodyPose, TruthAssembler
 from lislam_cli.pipeline import run_log
+from lislam_cli.trajectory import read_run
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -112,3 +114,24 @@ def test_a_simulated_log_run_with_another_gravity_is_flagged(tmp_path: Path) -> 
     assert not any("gravity" in w for w in right.warnings)
     fig8 = run_log(ROOT / "sample_logs" / "figure8.mcap", tmp_path / "c.mcap", RunConfig())
     assert not any("gravity" in w for w in fig8.warnings)
+
+
+@pytest.mark.skipif(not fastcore.HAVE_NUMBA, reason="numba not installed")
+def test_the_numpy_backend_writes_the_same_run(tmp_path: Path) -> None:
+    """``backend: numpy`` (the reference observer) and the compiled core: the same
+    trajectory and map in the output, to rounding."""
+    log = ROOT / "sample_logs" / "figure8.mcap"
+    fast = run_log(log, tmp_path / "numba.mcap", RunConfig())
+    ref = run_log(log, tmp_path / "numpy.mcap", replace(RunConfig(), backend="numpy"))
+    a, b = read_run(tmp_path / "numba.mcap"), read_run(tmp_path / "numpy.mcap")
+    np.testing.assert_array_equal(a.estimate.stamps_ns, b.estimate.stamps_ns)
+    np.testing.assert_allclose(a.estimate.x, b.estimate.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a.estimate.R, b.estimate.R, rtol=0, atol=1e-9)
+    assert a.estimated_map is not None
+    assert b.estimated_map is not None
+    ma, mb = a.estimated_map.final(), b.estimated_map.final()
+    np.testing.assert_array_equal(ma.ids, mb.ids)
+    np.testing.assert_allclose(ma.positions, mb.positions, rtol=0, atol=1e-9)
+    assert fast.errors is not None
+    assert ref.errors is not None
+    assert fast.errors.rms_landmark == pytest.approx(ref.errors.rms_landmark, rel=1e-9)
