@@ -1,13 +1,13 @@
 """Issue 4: does the estimate hold over a long log? A closed room, flown for minutes.
 
-    python benchmarks/longrun.py [--minutes 10] [--seed 4]
+    python benchmarks/longrun.py [--minutes 10] [--seeds 0 1 4]
 
 A figure-eight flight (``lislam simulate figure8``: the room's 30 landmarks re-observed
 on every loop, IMU noise and biases) of ``--minutes``, from a bad start, through the
-default observer and variants. Printed per minute: the position RMS after a 4-DoF
-alignment (rotation about gravity and translation) fitted on that minute alone, and the
-tilt RMS. The map anchors the estimate when neither grows with the log's length. Every
-number is measured in this run.
+default observer and variants, for several seeds (room layout, noise). Printed per
+minute: the position RMS after a 4-DoF alignment (rotation about gravity and
+translation) fitted on that minute alone, and the tilt RMS. The map anchors the estimate
+when neither grows with the log's length. Every number is measured in this run.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ sys.path.insert(0, str(ROOT))
 from lislam_cli.alignment import align_4dof  # noqa: E402
 from lislam_cli.blockcore import compile_core  # noqa: E402
 from lislam_cli.config import InitialEstimate, RunConfig  # noqa: E402
+from lislam_cli.gains import Gains  # noqa: E402
 from lislam_cli.observer import ObserverSettings  # noqa: E402
 from lislam_cli.replay import Replay, replay  # noqa: E402
 from lislam_cli.simulate import Figure8Scenario, simulate  # noqa: E402
@@ -35,6 +36,7 @@ def variants() -> dict[str, ObserverSettings]:
     return {
         "lislam default": default,
         "default, k_rot = 0": replace(default, bias=replace(default.bias, k_rot=0.0)),
+        "gains 3/16/2/0.8": replace(default, gains=Gains(3.0, 16.0, 2.0, 0.8)),
     }
 
 
@@ -54,18 +56,20 @@ def per_minute(run: Replay, settings: ObserverSettings, minutes: int) -> list[tu
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=int, default=10)
-    ap.add_argument("--seed", type=int, default=4)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 4])
     a = ap.parse_args()
     compile_core(RunConfig().observer)
-    sim = simulate(Figure8Scenario(duration=60.0 * a.minutes, seed=a.seed))
-    events = list(sim.events())
     header = " ".join(f"{f'min {k + 1}':>13}" for k in range(a.minutes))
-    print(f"figure8, {a.minutes} min, seed {a.seed}, bad start; per minute: pos [m] / tilt [deg]")
-    print(f"{'':>20} {header}")
-    for name, settings in variants().items():
-        run = replay(events, sim.true_map, settings, InitialEstimate())
-        cells = " ".join(f"{p:6.3f}/{t:5.2f}" for p, t in per_minute(run, settings, a.minutes))
-        print(f"{name:>20} {cells}")
+    print(f"figure8, {a.minutes} min, bad start; per minute: pos [m] / tilt [deg]")
+    for seed in a.seeds:
+        sim = simulate(Figure8Scenario(duration=60.0 * a.minutes, seed=seed))
+        events = list(sim.events())
+        print(f"{f'seed {seed}':>20} {header}")
+        for name, settings in variants().items():
+            run = replay(events, sim.true_map, settings, InitialEstimate())
+            rows = per_minute(run, settings, a.minutes)
+            cells = " ".join(f"{p:6.3f}/{t:5.2f}" for p, t in rows)
+            print(f"{name:>20} {cells}")
 
 
 if __name__ == "__main__":

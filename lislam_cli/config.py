@@ -34,8 +34,7 @@ __all__ = ["DEFAULT_GAINS", "InitialEstimate", "RunConfig", "TopicConfig", "load
 
 Array = NDArray[np.float64]
 
-# k_p well below k_x: the map in view follows the robot less (docs/observer.md section 5)
-DEFAULT_GAINS = Gains(k_R=3.0, k_v=16.0, k_x=2.0, k_p=0.8)
+DEFAULT_GAINS = Gains(k_R=2.0, k_v=6.0, k_x=2.0, k_p=4.0)
 # Chosen on semi-real EuRoC logs (benchmarks/robustness.py, docs/robustness.md).
 DEFAULT_BIAS = BiasSettings(
     k_tilt=0.1,

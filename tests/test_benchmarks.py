@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.mark.parametrize(
     "args",
-    [["core.py", "--seconds", "0.02"], ["longrun.py", "--minutes", "1"]],
+    [["core.py", "--seconds", "0.02"], ["longrun.py", "--minutes", "1", "--seeds", "0"]],
 )
 def test_benchmark_runs(args: list[str]) -> None:
     script = ROOT / "benchmarks" / args[0]

@@ -244,14 +244,6 @@ def test_defaults_match_reference(form: ObserverForm, init: LandmarkInit, gravit
         RunConfig().observer, form=form, landmark_init=init, gravity=GRAVITIES[gravity]
     )
     m_max = _m_max(settings)
-    if form is ObserverForm.SUM:
-        # The SUM form multiplies the default gains by m: with k_R = 3, k_v = 16 the random
-        # sequences reach rotations of several radians per frame, where the discrete
-        # observer amplifies round-off by its own dynamics (as in the test above): the
-        # defaults are compared one frame at a time, and threaded with the previous
-        # default gains (k_R 2, k_v 6, k_x 2, k_p 4), which keep the sequences tame.
-        assert sum(_run(settings, s, 30, m_max, threaded=False) for s in range(10)) > 0
-        settings = replace(settings, gains=Gains(k_R=2.0, k_v=6.0, k_x=2.0, k_p=4.0))
     assert sum(_run(settings, seed, frames=30, m_max=m_max) for seed in range(10)) > 0
 
 
