@@ -104,12 +104,15 @@ class Block:
 
 @dataclass(frozen=True, eq=False)
 class FrameResult:
-    """What one frame did; ``applied`` is False for a frame before the first IMU sample."""
+    """What one frame did (no correction: a frame before the first IMU sample)."""
 
-    applied: bool
     correction: Correction | None
     ids: IdArray  # the map after the frame: ids and positions (world frame)
     p: Array
+
+    @property
+    def applied(self) -> bool:
+        return self.correction is not None
 
 
 @dataclass(frozen=True, eq=False)
@@ -224,7 +227,7 @@ def _run_reference(est: Estimator, block: Block) -> BlockResult:
             ids, p = _map_of(est)
             if correction is not None and not _finite(est.state.R, est.state.v, est.state.x, p):
                 raise NonFiniteEstimateError(block.frames[j].stamp_ns, FRAME)
-            results.append(FrameResult(correction is not None, correction, ids, p))
+            results.append(FrameResult(correction, ids, p))
     return BlockResult(
         imu_R, imu_v, imu_x, query_R, query_v, query_x, valid, query_frame, tuple(results), before
     )
@@ -388,7 +391,7 @@ class _Outputs:
         empty_ids = np.zeros(0, dtype=np.int64)
         for j, frame in enumerate(block.frames):
             if not applied[j]:
-                frames.append(FrameResult(False, None, empty_ids, np.zeros((0, 3))))
+                frames.append(FrameResult(None, empty_ids, np.zeros((0, 3))))
                 continue
             a, b = int(offsets[j]), int(offsets[j + 1])
             ids = frame.ids
@@ -404,7 +407,7 @@ class _Outputs:
                 rejected_ids=ids[~keep] if self.has_r[j] else empty_ids,
             )
             s0 = int(snap_off[j])
-            frames.append(FrameResult(True, correction, all_ids[:n], self.snap[s0 : s0 + n].copy()))
+            frames.append(FrameResult(correction, all_ids[:n], self.snap[s0 : s0 + n].copy()))
             known = n
         return BlockResult(
             self.imu_R,

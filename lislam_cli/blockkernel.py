@@ -12,38 +12,26 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from . import fastcore, fastcorrect, kernelcache
+from .jitkit import jit, so3_coefficients
 
 __all__ = ["block_kernel"]
 
-_SMALL = 1e-4  # as so3._SMALL
 _IMU, _QUERY = 1, 2
 
-F = TypeVar("F", bound=Callable[..., Any])
 Array = NDArray[np.float64]
 Ints = NDArray[np.int64]
 Bools = NDArray[np.bool_]
 
 if fastcore.HAVE_NUMBA:  # pragma: no cover - depends on the environment
-    import numba
-
-    def _jit(f: F) -> F:
-        return numba.njit(cache=True)(f)  # type: ignore[return-value]
-
     _correct_frame = fastcorrect.correct_frame_kernel()  # compiled on its first call
 
-else:  # pragma: no cover
 
-    def _jit(f: F) -> F:
-        return f
-
-
-@_jit
+@jit
 def flow(
     R: Array,
     v: Array,
@@ -59,16 +47,7 @@ def flow(
     """``observer.propagate`` for input ``w, a`` (biases removed) over ``h``."""
     p0, p1, p2 = w[0] * h, w[1] * h, w[2] * h
     theta2 = p0 * p0 + p1 * p1 + p2 * p2
-    if theta2 < _SMALL * _SMALL:
-        ae, be = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
-        b1, c1 = 0.5, 1.0 / 6.0
-        c2, d2 = 1.0 / 6.0, 1.0 / 24.0
-    else:
-        th = np.sqrt(theta2)
-        s, c = np.sin(th), np.cos(th)
-        ae, be = s / th, (1.0 - c) / theta2
-        b1, c1 = (1.0 - c) / theta2, (th - s) / (theta2 * th)
-        c2, d2 = (th - s) / (theta2 * th), (0.5 * theta2 + c - 1.0) / (theta2 * theta2)
+    ae, be, b1, c1, c2, d2 = so3_coefficients(theta2)
     K = np.zeros((3, 3))
     K[0, 1], K[0, 2] = -p2, p1
     K[1, 0], K[1, 2] = p2, -p0
@@ -102,7 +81,7 @@ def flow(
             Ro[r, q] = acc
 
 
-@_jit
+@jit
 def advance(
     R: Array, v: Array, x: Array, b: Array, inp: Array, clock: Ints, t: int, g: Array
 ) -> None:
@@ -120,7 +99,7 @@ def advance(
     clock[0] = t
 
 
-@_jit
+@jit
 def finite(R: Array, v: Array, x: Array) -> bool:
     total = 0.0
     for r in range(3):
@@ -128,7 +107,7 @@ def finite(R: Array, v: Array, x: Array) -> bool:
     return bool(np.isfinite(total))
 
 
-@_jit
+@jit
 def kernel(
     kinds: NDArray[np.int8], index: Ints, imu_stamps: Ints, gyro: Array, accel: Array,
     query_stamps: Ints, frame_stamps: Ints, applied: Bools, offsets: Ints, det_rows: Ints,
@@ -210,7 +189,9 @@ def kernel(
 
 _HERE = Path(__file__).resolve().parent
 #: What the compiled loop is built from: its cache is flushed when any of them changes.
-SOURCES = tuple(_HERE / name for name in ("blockkernel.py", "fastcorrect.py", "fastcore.py"))
+SOURCES = tuple(
+    _HERE / name for name in ("blockkernel.py", "fastcorrect.py", "fastcore.py", "jitkit.py")
+)
 
 if fastcore.HAVE_NUMBA:  # pragma: no cover - depends on the environment
     kernelcache.refresh((kernel, flow, advance, finite), SOURCES)

@@ -25,12 +25,15 @@ A landmark frame: :func:`correct_rows` is the paper's correction alone; the whol
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernelcache
 from .errors import ObserverError
+from .jitkit import HAVE_NUMBA, SMALL, so3_coefficients
 
 __all__ = [
     "HAVE_NUMBA",
@@ -42,16 +45,11 @@ __all__ = [
 
 Array = NDArray[np.float64]
 
-_SMALL = 1e-4  # as so3._SMALL
-
-try:  # pragma: no cover - depends on the environment
+if HAVE_NUMBA:  # pragma: no cover - depends on the environment
     import numba as _numba
 
-    HAVE_NUMBA = True
-except ImportError:  # pragma: no cover
-    HAVE_NUMBA = False
-
 _compiled: dict[str, Callable[..., Any]] = {}  # compiled kernels, by name
+_SOURCES = tuple(Path(__file__).resolve().parent / n for n in ("fastcore.py", "jitkit.py"))
 
 
 def backends() -> tuple[str, ...]:
@@ -68,7 +66,7 @@ def so3_batch(phi: Array) -> tuple[Array, Array, Array]:
     phi = np.asarray(phi, dtype=np.float64).reshape(-1, 3)
     k = len(phi)
     theta2 = np.einsum("ij,ij->i", phi, phi)
-    small = theta2 < _SMALL**2
+    small = theta2 < SMALL**2
     safe2 = np.where(small, 1.0, theta2)
     theta = np.sqrt(safe2)
     sin, cos = np.sin(theta), np.cos(theta)
@@ -133,16 +131,7 @@ def _numba_source() -> Callable[..., None]:  # pragma: no cover - compiled
         for j in range(h.shape[0]):
             p0, p1, p2 = phi[j, 0], phi[j, 1], phi[j, 2]
             theta2 = p0 * p0 + p1 * p1 + p2 * p2
-            if theta2 < _SMALL * _SMALL:
-                ae, be = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
-                b1, c1 = 0.5, 1.0 / 6.0
-                c2, d2 = 1.0 / 6.0, 1.0 / 24.0
-            else:
-                th = np.sqrt(theta2)
-                s, c = np.sin(th), np.cos(th)
-                ae, be = s / th, (1.0 - c) / theta2
-                b1, c1 = (1.0 - c) / theta2, (th - s) / (theta2 * th)
-                c2, d2 = (th - s) / (theta2 * th), (0.5 * theta2 + c - 1.0) / (theta2 * theta2)
+            ae, be, b1, c1, c2, d2 = so3_coefficients(theta2)
             K[0, 1], K[0, 2] = -p2, p1
             K[1, 0], K[1, 2] = p2, -p0
             K[2, 0], K[2, 1] = -p1, p0
@@ -190,6 +179,7 @@ def _kernel() -> Callable[..., None]:
         if not HAVE_NUMBA:
             raise ObserverError("the numba backend needs numba (pip install numba)")
         kernel = _compiled["propagate"] = _numba.njit(cache=True)(_numba_source())
+        kernelcache.refresh([kernel], _SOURCES)
     return kernel
 
 
@@ -269,14 +259,7 @@ def _correct_source() -> Callable[..., None]:  # pragma: no cover - compiled
         om2 = k_R * (d[0] * s[1] - d[1] * s[0])
         p0, p1, p2 = om0 * h, om1 * h, om2 * h
         theta2 = p0 * p0 + p1 * p1 + p2 * p2
-        if theta2 < _SMALL * _SMALL:
-            ae, be = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
-            b1, c1 = 0.5, 1.0 / 6.0
-        else:
-            th = np.sqrt(theta2)
-            sn, cs = np.sin(th), np.cos(th)
-            ae, be = sn / th, (1.0 - cs) / theta2
-            b1, c1 = (1.0 - cs) / theta2, (th - sn) / (theta2 * th)
+        ae, be, b1, c1, _, _ = so3_coefficients(theta2)
         K = np.zeros((3, 3))
         K[0, 1], K[0, 2] = -p2, p1
         K[1, 0], K[1, 2] = p2, -p0
@@ -337,4 +320,5 @@ def correct_rows(
         if not HAVE_NUMBA:
             raise ObserverError("the compiled correction needs numba (pip install numba)")
         kernel = _compiled["correct"] = _numba.njit(cache=True)(_correct_source())
+        kernelcache.refresh([kernel], _SOURCES)
     kernel(R, v, x, p, rows, y, float(h), np.asarray(gains, dtype=np.float64), d, v_z, x_z)

@@ -21,7 +21,8 @@ from numpy.typing import NDArray
 
 from . import kernelcache
 from .errors import ObserverError
-from .fastcore import _SMALL, HAVE_NUMBA, _compiled
+from .fastcore import HAVE_NUMBA, _compiled
+from .jitkit import so3_coefficients, solve3
 from .observer import (
     Correction,
     LandmarkInit,
@@ -202,14 +203,7 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
         # Q = so3.exp(phi), J = so3.gamma1(phi) h: the same branches as so3
         p0, p1, p2 = omega[0] * h, omega[1] * h, omega[2] * h
         theta2 = p0 * p0 + p1 * p1 + p2 * p2
-        if theta2 < _SMALL * _SMALL:
-            ae, be = 1.0 - theta2 / 6.0, 0.5 - theta2 / 24.0
-            b1, c1 = 0.5, 1.0 / 6.0
-        else:
-            th = np.sqrt(theta2)
-            sn, cs = np.sin(th), np.cos(th)
-            ae, be = sn / th, (1.0 - cs) / theta2
-            b1, c1 = (1.0 - cs) / theta2, (th - sn) / (theta2 * th)
+        ae, be, b1, c1, _, _ = so3_coefficients(theta2)
         K = np.zeros((3, 3))
         K[0, 1], K[0, 2] = -p2, p1
         K[1, 0], K[1, 2] = p2, -p0
@@ -305,26 +299,7 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
                 reg = 1e-3 * (A[0, 0] + A[1, 1] + A[2, 2]) + 1e-9
                 for a in range(3):
                     A[a, a] += reg
-                # solve (M + reg I) e = sigma: Gaussian elimination, partial pivoting
-                for col in range(3):
-                    piv = col
-                    for r in range(col + 1, 3):
-                        if abs(A[r, col]) > abs(A[piv, col]):
-                            piv = r
-                    if piv != col:
-                        for b in range(3):
-                            A[col, b], A[piv, b] = A[piv, b], A[col, b]
-                        sigma[col], sigma[piv] = sigma[piv], sigma[col]
-                    for r in range(col + 1, 3):
-                        f = A[r, col] / A[col, col]
-                        for b in range(col, 3):
-                            A[r, b] -= f * A[col, b]
-                        sigma[r] -= f * sigma[col]
-                for r in range(2, -1, -1):
-                    acc = sigma[r]
-                    for b in range(r + 1, 3):
-                        acc -= A[r, b] * eps[b]
-                    eps[r] = acc / A[r, r]
+                solve3(A, sigma, eps)  # (M + reg I) e = sigma
                 for c in range(3):
                     eps[c] = -eps[c]
             yaw = (hb * k_yaw) * (eps[0] * db[0] + eps[1] * db[1] + eps[2] * db[2])
@@ -356,26 +331,8 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
                             hth = (w2 if a == b else 0.0) - rate[a] * rate[b] - u[a] * u[b]
                             excitation[a, b] = excitation[a, b] + alpha * (hth - excitation[a, b])
                             A[a, b] = excitation[a, b] + (lam if a == b else 0.0)
-                    z = np.zeros(3)  # solve A z = cr: Gaussian elimination, partial pivoting
-                    for col in range(3):
-                        piv = col
-                        for r in range(col + 1, 3):
-                            if abs(A[r, col]) > abs(A[piv, col]):
-                                piv = r
-                        if piv != col:
-                            for b in range(3):
-                                A[col, b], A[piv, b] = A[piv, b], A[col, b]
-                            cr[col], cr[piv] = cr[piv], cr[col]
-                        for r in range(col + 1, 3):
-                            f = A[r, col] / A[col, col]
-                            for b in range(col, 3):
-                                A[r, b] -= f * A[col, b]
-                            cr[r] -= f * cr[col]
-                    for r in range(2, -1, -1):
-                        acc = cr[r]
-                        for b in range(r + 1, 3):
-                            acc -= A[r, b] * z[b]
-                        z[r] = acc / A[r, r]
+                    z = np.zeros(3)
+                    solve3(A, cr, z)
                     for c in range(3):
                         cr[c] = lam * z[c]
                 k_on = k_rot if elapsed[0] >= params[P_ROT_AFTER] else 0.0
@@ -457,7 +414,9 @@ def correct_frame_kernel() -> Callable[..., tuple[int, float]]:
 
         kernel = _compiled["correct_frame"] = numba.njit(cache=True)(_frame_source())
         here = Path(__file__).resolve().parent
-        kernelcache.refresh([kernel], (here / "fastcorrect.py", here / "fastcore.py"))
+        kernelcache.refresh(
+            [kernel], (here / "fastcorrect.py", here / "fastcore.py", here / "jitkit.py")
+        )
     return kernel
 
 
