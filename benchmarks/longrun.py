@@ -33,10 +33,14 @@ from lislam_cli.simulate import Figure8Scenario, simulate  # noqa: E402
 
 def variants() -> dict[str, ObserverSettings]:
     default = RunConfig().observer
+    held = replace(default.bias, decay=0.0)
     return {
         "lislam default": default,
-        "default, k_rot = 0": replace(default, bias=replace(default.bias, k_rot=0.0)),
-        "gains 3/16/2/0.8": replace(default, gains=Gains(3.0, 16.0, 2.0, 0.8)),
+        "default, decay = 0": replace(default, bias=held),
+        "previous default": replace(
+            default, gains=Gains(2.0, 6.0, 2.0, 4.0), bias=held, warmup=15.0
+        ),
+        "gains 3/16/2/0.8, decay": replace(default, gains=Gains(3.0, 16.0, 2.0, 0.8)),
     }
 
 

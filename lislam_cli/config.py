@@ -34,7 +34,7 @@ __all__ = ["DEFAULT_GAINS", "InitialEstimate", "RunConfig", "TopicConfig", "load
 
 Array = NDArray[np.float64]
 
-DEFAULT_GAINS = Gains(k_R=2.0, k_v=6.0, k_x=2.0, k_p=4.0)
+DEFAULT_GAINS = Gains(k_R=2.0, k_v=6.0, k_x=3.0, k_p=2.0)
 # Chosen on semi-real EuRoC logs (benchmarks/robustness.py, docs/robustness.md).
 DEFAULT_BIAS = BiasSettings(
     k_tilt=0.1,
@@ -45,9 +45,12 @@ DEFAULT_BIAS = BiasSettings(
     accel_max=0.5,
     settle=0.1,
     rot_after=5.0,
+    decay=30.0,
+    decay_floor=0.05,
+    decay_after=15.0,
 )
 DEFAULT_GATE = GateSettings(factor=5.0, min_distance=0.5, reinit_after=3)
-DEFAULT_WARMUP = 15.0  # [s] landmarks seen before are re-initialised after it
+DEFAULT_WARMUP = 10.0  # [s] landmarks seen before are re-initialised after it
 
 
 @dataclass(frozen=True)
@@ -124,6 +127,9 @@ class RunConfig:
                     "rot_window": obs.bias.rot_window,
                     "rot_ref": obs.bias.rot_ref,
                     "rot_after": obs.bias.rot_after,
+                    "decay": obs.bias.decay,
+                    "decay_floor": obs.bias.decay_floor,
+                    "decay_after": obs.bias.decay_after,
                 },
                 "gate": {
                     "factor": obs.gate.factor,
@@ -200,7 +206,7 @@ def _gains(data: Mapping[str, Any]) -> Gains:
 def _bias(data: Mapping[str, Any]) -> BiasSettings:
     names = (
         "k_tilt", "k_yaw", "k_map", "k_accel", "k_rot", "gyro_max", "accel_max", "settle",
-        "rot_window", "rot_ref", "rot_after",
+        "rot_window", "rot_ref", "rot_after", "decay", "decay_floor", "decay_after",
     )  # fmt: skip
     _check_keys("observer.bias", data, set(names))
     values = {
@@ -209,6 +215,10 @@ def _bias(data: Mapping[str, Any]) -> BiasSettings:
     for n, value in values.items():
         if value < 0.0:
             raise ConfigError(f"config key observer.bias.{n} must be >= 0, got {value}")
+    if values["decay_floor"] > 1.0:
+        raise ConfigError(
+            f"config key observer.bias.decay_floor must be <= 1, got {values['decay_floor']}"
+        )
     if values["rot_window"] > 0.0 and values["rot_ref"] <= 0.0:
         raise ConfigError("config key observer.bias.rot_ref must be > 0 when rot_window > 0")
     return BiasSettings(**values)

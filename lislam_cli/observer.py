@@ -82,6 +82,10 @@ class BiasSettings:
     averaged over ``rot_window``; 0: ``G = I``, the plain gradient step.
     ``rot_after`` [s]: the ``k_rot`` step starts once ``elapsed >= rot_after`` (the
     bad-start transient, where its quasi-static regression does not hold, is skipped).
+    ``decay`` [s] > 0: every bias gain is multiplied by
+    ``max(decay_floor, decay / (decay + max(0, elapsed - decay_after)))`` — the gain of
+    a running estimate of a constant (Robbins-Monro), so that the parasitic innovations
+    of a long log average out instead of random-walking the estimate; 0: off.
     """
 
     k_tilt: float = 0.0
@@ -95,6 +99,9 @@ class BiasSettings:
     rot_window: float = 0.0
     rot_ref: float = 0.5
     rot_after: float = 0.0
+    decay: float = 0.0
+    decay_floor: float = 0.0
+    decay_after: float = 0.0
 
     @property
     def enabled(self) -> bool:
@@ -363,6 +370,7 @@ def _update_biases(
         rho2 = float(np.mean(np.sum(r * r, axis=1)))
         if rho2 > bias.settle**2:
             h = h * bias.settle**2 / rho2
+    h = h * _decay(bias, state.elapsed)
     d_body = R_new.T @ settings.gravity.d
     eps = np.zeros(3)
     if bias.k_yaw > 0.0 or bias.k_map > 0.0:
@@ -389,6 +397,14 @@ def _update_biases(
     else:
         b_a = state.b_a + h * bias.k_accel * (R_new.T @ mean)
     return _clamp(b_g, bias.gyro_max), _clamp(b_a, bias.accel_max), excitation
+
+
+def _decay(bias: BiasSettings, elapsed: float) -> float:
+    """The gain factor ``max(floor, tau / (tau + max(0, elapsed - after)))`` (1: off)."""
+    if bias.decay <= 0.0:
+        return 1.0
+    since = max(elapsed - bias.decay_after, 0.0)
+    return max(bias.decay / (bias.decay + since), bias.decay_floor)
 
 
 def _excitation(E: Array, rate: Array, d_body: Array, h: float, window: float) -> Array:

@@ -169,6 +169,8 @@ def test_readme_config_example_is_the_defaults() -> None:
         ("observer:\n  bias: {settle: -0.1}\n", "observer.bias.settle"),
         ("observer:\n  bias: {rot_after: -1}\n", "observer.bias.rot_after"),
         ("observer:\n  bias: {rot_window: 5, rot_ref: 0}\n", "observer.bias.rot_ref"),
+        ("observer:\n  bias: {decay: -1}\n", "observer.bias.decay"),
+        ("observer:\n  bias: {decay_floor: 1.5}\n", "observer.bias.decay_floor"),
     ],
 )
 def test_bad_warmup_and_settle_are_config_errors(text: str, needle: str) -> None:
@@ -197,3 +199,12 @@ def test_rot_settings_round_trip_and_paper_has_none() -> None:
     paper = load_config(ROOT / "sample_logs" / "paper.yaml").observer
     assert not paper.bias.enabled
     assert paper.bias.rot_window == 0.0
+
+
+def test_decay_settings_round_trip() -> None:
+    bias = {"decay": 45.0, "decay_floor": 0.2, "decay_after": 7.0}
+    cfg = config_from_dict({"observer": {"bias": bias}})
+    b = cfg.observer.bias
+    assert (b.decay, b.decay_floor, b.decay_after) == (45.0, 0.2, 7.0)
+    again = config_from_dict({"observer": cfg.as_dict()["observer"]})
+    assert again.observer == cfg.observer

@@ -26,7 +26,11 @@ CLEAN = {
 
 
 PLAIN = replace(
-    RunConfig().observer, gains=Gains(0.5, 2.0, 2.0, 2.0), bias=BiasSettings(), gate=GateSettings()
+    RunConfig().observer,
+    gains=Gains(0.5, 2.0, 2.0, 2.0),
+    bias=BiasSettings(),
+    gate=GateSettings(),
+    warmup=0.0,
 )
 
 
@@ -35,8 +39,8 @@ def _errors(
 ) -> np.ndarray:
     """(t, reduced attitude, body velocity, max landmark, Lyapunov) at every truth stamp.
 
-    By default the observer of Theorem 1 (normalised form) without the bias and gating
-    extensions; pass ``RunConfig().observer`` for lislam's defaults.
+    By default the observer of Theorem 1 (normalised form) without the bias, gating and
+    warm-up extensions; pass ``RunConfig().observer`` for lislam's defaults.
     """
     cfg = RunConfig(observer=observer, initial=initial)
     sim = simulate(sc)

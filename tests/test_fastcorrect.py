@@ -53,10 +53,10 @@ GRAVITIES = {
 }
 
 
-def _close(fast: Array, ref: Array, what: str) -> None:
+def _close(fast: Array, ref: Array, what: str, tol: float = 1e-12) -> None:
     assert fast.shape == ref.shape, what
     scale = max(1.0, float(np.max(np.abs(ref)))) if ref.size else 1.0
-    np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12 * scale, err_msg=what)
+    np.testing.assert_allclose(fast, ref, rtol=tol, atol=tol * scale, err_msg=what)
 
 
 def _same(
@@ -68,8 +68,13 @@ def _same(
     np.testing.assert_array_equal(fs.rejected, rs.rejected)
     np.testing.assert_array_equal(_flags(fs), _flags(rs))
     assert fs.elapsed == pytest.approx(rs.elapsed, rel=1e-14, abs=1e-15)
-    for name in ("R", "v", "x", "p", "b_g", "b_a", "R_last", "excitation"):
+    for name in ("R", "v", "x", "p", "b_g", "b_a", "R_last"):
         _close(getattr(fs, name), getattr(rs, name), f"frame {k}: state.{name}")
+    # the excitation is built from the body rate vee(A - A^T) / 2h, A = R_last^T R: with
+    # h = 1e-4 s the two rotations differ by ~1e-5 rad, so a 1e-16 difference in A (numpy's
+    # matrix product against the kernel's sums) is ~1e-11 in the rate; found by hypothesis
+    # (SUM form, k_rot 1, rot_window 4.7 s, seed 0: 5e-12 in one frame, decay off)
+    _close(fs.excitation, rs.excitation, f"frame {k}: state.excitation", tol=1e-10)
     assert fc.stamp_ns == rc.stamp_ns
     assert fc.h == rc.h, f"frame {k}: h"
     for name in ("ids", "new_ids", "rejected_ids"):
@@ -206,6 +211,14 @@ def _settings(draw: st.DrawFn, tame: bool = True) -> ObserverSettings:
         )
     if bias.k_rot > 0.0 and draw(st.booleans()):  # the k_rot step started late
         bias = replace(bias, rot_after=draw(st.sampled_from([0.05, 0.2, 0.6])))
+    # drawn last, so that the examples drawn before it existed are still drawn
+    if bias.enabled and draw(st.booleans()):  # the decaying bias gains
+        bias = replace(
+            bias,
+            decay=draw(st.floats(0.05, 5.0)),
+            decay_floor=draw(st.floats(0.0, 1.0)),
+            decay_after=draw(st.sampled_from([0.0, 0.1, 0.5])),
+        )
     return ObserverSettings(
         Gains(k_R, k_v, k_x, k_p),
         gravity,
@@ -382,6 +395,9 @@ def test_pack_params_layout() -> None:
     assert p[fastcorrect.P_INIT] == 0.0  # measurement
     assert p[fastcorrect.P_K_MAP] == s.bias.k_map
     assert p[fastcorrect.P_GATE_REINIT] == s.gate.reinit_after
+    assert (p[f.P_DECAY], p[f.P_DECAY_FLOOR], p[f.P_DECAY_AFTER]) == (
+        s.bias.decay, s.bias.decay_floor, s.bias.decay_after,
+    )  # fmt: skip
 
 
 def test_kernel_called_from_numba_code() -> None:

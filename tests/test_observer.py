@@ -518,6 +518,36 @@ def test_rot_after_starts_the_k_rot_step_late(seed: int, after: float) -> None:
     assert not np.allclose(then.b_a, early.b_a)
 
 
+@settings(max_examples=20, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.floats(0.5, 100.0),
+    st.floats(0.0, 1.0),
+    st.floats(0.0, 30.0),
+    st.floats(0.0, 200.0),
+)
+def test_decay_scales_every_bias_step(
+    seed: int, tau: float, floor: float, after: float, elapsed: float
+) -> None:
+    """``decay``: every bias increment is the undecayed one times
+    ``max(floor, tau / (tau + max(0, elapsed - after)))`` (clamps out of reach)."""
+    rng = np.random.default_rng(seed)
+    state, y = _frame_state()
+    state = replace(state, R_last=state.R @ so3.exp(rng.normal(size=3) * 0.05), elapsed=elapsed)
+    shifted = y + rng.normal(size=y.shape) * 0.05
+    held = BiasSettings(k_tilt=0.5, k_map=0.3, k_accel=2.0, k_rot=5.0, gyro_max=1e9, accel_max=1e9)
+    decayed = replace(held, decay=tau, decay_floor=floor, decay_after=after)
+    base = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=held)
+    a, _ = correct(state, state.ids, shifted, 0.05, base)
+    b, _ = correct(state, state.ids, shifted, 0.05, replace(base, bias=decayed))
+    factor = max(floor, tau / (tau + max(elapsed - after, 0.0)))
+    assert np.allclose(b.b_g - state.b_g, factor * (a.b_g - state.b_g), rtol=1e-9, atol=1e-15)
+    assert np.allclose(b.b_a - state.b_a, factor * (a.b_a - state.b_a), rtol=1e-9, atol=1e-15)
+    assert np.array_equal(b.R, a.R)  # the robot and the map are not affected
+    assert np.array_equal(b.p, a.p)
+    assert not np.allclose(a.b_a, state.b_a)
+
+
 def test_r_last_is_the_attitude_after_each_correction() -> None:
     """``R_last`` follows every correction with ``h > 0`` (also empty or gated-out frames),
     not a frame of ``h = 0``; a new state has none (zeros: no body rate)."""

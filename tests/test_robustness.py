@@ -15,6 +15,7 @@ from lislam_cli.alignment import align_4dof
 from lislam_cli.config import InitialEstimate, RunConfig
 from lislam_cli.estimator import Estimator
 from lislam_cli.events import ImuSample, LandmarkFrame
+from lislam_cli.gains import Gains
 from lislam_cli.observer import BiasSettings
 from lislam_cli.replay import Replay, replay
 from lislam_cli.simulate import Figure8Scenario, simulate
@@ -65,6 +66,30 @@ def test_reobserved_landmarks_anchor_the_estimate() -> None:
     early = _aligned_rms(run, (run.t >= 10.0) & (run.t < 40.0))
     late = _aligned_rms(run, run.t >= 80.0)
     assert late < 1.5 * early + 0.02
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_long_flight_does_not_drift(seed: int) -> None:
+    """Five minutes in the closed room, bad start: the 4-DoF aligned position and the
+    tilt of the last minute stay at the level of the first minutes. Seed 0 drifted to
+    0.2 m / 0.9 deg with the bias gains held constant (``decay = 0``, previous gains),
+    which this test also checks, so that it can tell the two apart."""
+    sim = simulate(Figure8Scenario(duration=300.0, seed=seed))
+    events = list(sim.events())
+    run = replay(events, sim.true_map, DEFAULT, InitialEstimate())
+    assert run.scores().finite
+    first = _aligned_rms(run, (run.t >= 10.0) & (run.t < 120.0))
+    last = _aligned_rms(run, run.t >= 240.0)
+    tilt = np.degrees(np.sqrt(np.mean(run.tilt[run.t >= 240.0] ** 2)))
+    assert last < 0.06
+    assert last < 1.5 * first + 0.01
+    assert tilt < 0.3
+    if seed == 0:
+        held = replace(
+            DEFAULT, gains=Gains(2.0, 6.0, 2.0, 4.0), bias=replace(DEFAULT.bias, decay=0.0)
+        )
+        old = replay(events, sim.true_map, held, InitialEstimate())
+        assert _aligned_rms(old, old.t >= 240.0) > 0.1
 
 
 def _aligned_rms(run: Replay, sel: np.ndarray) -> float:
