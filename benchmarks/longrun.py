@@ -26,21 +26,22 @@ from lislam_cli.alignment import align_4dof  # noqa: E402
 from lislam_cli.blockcore import compile_core  # noqa: E402
 from lislam_cli.config import InitialEstimate, RunConfig  # noqa: E402
 from lislam_cli.gains import Gains  # noqa: E402
-from lislam_cli.observer import ObserverSettings  # noqa: E402
+from lislam_cli.observer import ObserverSettings, PrepassSettings  # noqa: E402
 from lislam_cli.replay import Replay, replay  # noqa: E402
 from lislam_cli.simulate import Figure8Scenario, simulate  # noqa: E402
 
 
 def variants() -> dict[str, ObserverSettings]:
     default = RunConfig().observer
+    once = replace(default, prepass=PrepassSettings())
     held = replace(default.bias, decay=0.0)
     return {
         "lislam default": default,
-        "default, decay = 0": replace(default, bias=held),
-        "previous default": replace(
-            default, gains=Gains(2.0, 6.0, 2.0, 4.0), bias=held, warmup=15.0
+        "no prepass": once,
+        "no prepass, decay = 0": replace(once, bias=held),
+        "second session's default": replace(
+            once, gains=Gains(2.0, 6.0, 2.0, 4.0), bias=held, warmup=15.0
         ),
-        "gains 3/16/2/0.8, decay": replace(default, gains=Gains(3.0, 16.0, 2.0, 0.8)),
     }
 
 

@@ -1,6 +1,7 @@
 """Issue 4's table: the paper's observer vs lislam's defaults on semi-real and simulated logs.
 
-    python benchmarks/robustness.py [--euroc DIR] [--seeds 3] [--attitudes 200] [--json F]
+    python benchmarks/robustness.py [--euroc DIR] [--seeds 3] [--first-seed 0]
+        [--attitudes 200] [--json F]
 
 Rows: observer modes. Columns (after 10 s, RMS): tilt [deg], body velocity [m/s],
 relative landmarks [m], position after 4-DoF alignment [m], never-NaN, observer time per
@@ -29,13 +30,19 @@ from lislam_cli.blockcore import compile_core  # noqa: E402
 from lislam_cli.config import InitialEstimate, RunConfig, load_config  # noqa: E402
 from lislam_cli.euroc import EurocScenario, load_euroc  # noqa: E402
 from lislam_cli.gains import ROS_GRAVITY  # noqa: E402
-from lislam_cli.observer import BiasSettings, GateSettings, LandmarkInit  # noqa: E402
+from lislam_cli.observer import (  # noqa: E402
+    BiasSettings,
+    GateSettings,
+    LandmarkInit,
+    PrepassSettings,
+)
 from lislam_cli.replay import replay  # noqa: E402
 from lislam_cli.simulate import Figure8Scenario, simulate  # noqa: E402
 
 
 def modes() -> dict[str, object]:
-    """The observers compared: the paper's literally, the foundation's, the default."""
+    """The observers compared: the paper's literally, the foundation's, the default with
+    and without its offline bias warm start (``observer.prepass``)."""
     paper = load_config(ROOT / "sample_logs" / "paper.yaml").observer
     paper = replace(paper, gravity=ROS_GRAVITY, landmark_init=LandmarkInit.MEASUREMENT)
     default = RunConfig().observer
@@ -43,6 +50,7 @@ def modes() -> dict[str, object]:
     return {
         "paper (sum form, paper gains)": paper,
         "normalised, no bias": plain,
+        "default without the prepass": replace(default, prepass=PrepassSettings()),
         "lislam default": default,
     }
 
@@ -51,10 +59,10 @@ def _initial(R: np.ndarray, v: np.ndarray, x: np.ndarray) -> InitialEstimate:
     return InitialEstimate(tuple(tuple(float(c) for c in r) for r in R), tuple(v), tuple(x))
 
 
-def score_logs(euroc_dir: Path | None, seeds: int) -> list[dict[str, object]]:
+def score_logs(euroc_dir: Path | None, seeds: int, first: int = 0) -> list[dict[str, object]]:
     rows = []
     logs = []
-    for seed in range(seeds):
+    for seed in range(first, first + seeds):
         if euroc_dir is not None:
             sc = EurocScenario(
                 euroc_dir / "imu0.csv",
@@ -92,7 +100,7 @@ def convergence_fraction(observer: object, attitudes: int, seed: int = 0) -> flo
         run = replay(events, sim.true_map, observer, _initial(R, np.zeros(3), np.zeros(3)))  # type: ignore[arg-type]
         t = run.converged_at(math.radians(1.0))
         ok += int(t is not None and t <= 20.0)
-    return ok / attitudes
+    return ok / attitudes if attitudes else math.nan
 
 
 def table(rows: list[dict[str, object]], fractions: dict[str, float]) -> str:
@@ -131,6 +139,7 @@ def main() -> None:
     default_euroc = ROOT.parent / "shared" / "realdata" / "euroc_v1_02_medium"
     ap.add_argument("--euroc", type=Path, default=default_euroc)
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0, help="held-out layouts: e.g. 3")
     ap.add_argument("--attitudes", type=int, default=200)
     ap.add_argument("--json", type=Path)
     ap.add_argument("--no-logs", action="store_true", help="only the convergence fractions")
@@ -139,7 +148,7 @@ def main() -> None:
     euroc = args.euroc if (args.euroc / "imu0.csv").is_file() else None
     if euroc is None:
         print(f"note: no EuRoC data at {args.euroc}; figure8 only", file=sys.stderr)
-    rows = [] if args.no_logs else score_logs(euroc, args.seeds)
+    rows = [] if args.no_logs else score_logs(euroc, args.seeds, args.first_seed)
     fractions = {name: convergence_fraction(obs, args.attitudes) for name, obs in modes().items()}
     if args.no_logs:
         print(json.dumps(fractions))

@@ -169,6 +169,21 @@ class BlockEstimator:
             return self._reference.counts().landmarks
         return 0 if self._compiled is None else self._compiled.n
 
+    def biases(self) -> tuple[Array, Array, float]:
+        """The bias estimates ``(b_g, b_a)`` and ``elapsed`` [s] (the sum of the
+        correction durations) after the blocks run so far; the initial ones before."""
+        if self.backend == "numpy":
+            if not self._reference.started:
+                i = self.initial
+                return np.array(i.gyro_bias), np.array(i.accel_bias), 0.0
+            s = self._reference.state
+            return s.b_g.copy(), s.b_a.copy(), s.elapsed
+        if self._compiled is None:
+            i = self.initial
+            return np.array(i.gyro_bias), np.array(i.accel_bias), 0.0
+        c = self._compiled
+        return c.b[:3].copy(), c.b[3:].copy(), float(c.elapsed[0])
+
     def run(self, block: Block) -> BlockResult:
         """Process one block (after the previous one)."""
         if self.backend == "numpy":
@@ -251,7 +266,7 @@ class _Compiled:
         self.R = np.array(initial.R, dtype=np.float64)
         self.v = np.array(initial.velocity, dtype=np.float64)
         self.x = np.array(initial.position, dtype=np.float64)
-        self.b = np.zeros(6)  # b_g, b_a
+        self.b = np.array([*initial.gyro_bias, *initial.accel_bias], dtype=np.float64)
         self.inp = np.zeros(6)  # the held input: gyro, accel
         # stamp, last correction stamp, started, have input
         self.clock = np.zeros(4, dtype=np.int64)

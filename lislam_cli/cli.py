@@ -194,6 +194,14 @@ def _summary(result: RunResult) -> None:
     typer.echo(f"wrote {result.output_path}")
     typer.echo(f"duration {result.duration:.3f} s; messages: {counts}")
     typer.echo(f"landmarks estimated: {result.landmarks}")
+    if result.prepass is not None:
+        pp = result.prepass
+        bg = ", ".join(f"{c:.4f}" for c in pp.gyro_bias)
+        ba = ", ".join(f"{c:.3f}" for c in pp.accel_bias)
+        typer.echo(
+            f"IMU biases from a prepass over {pp.elapsed:.1f} s: gyro [{bg}] rad/s, "
+            f"accel [{ba}] m/s^2"
+        )
     if result.frames_before_imu:
         typer.echo(f"skipped {result.frames_before_imu} landmark frames before the first IMU")
     for w in result.warnings:

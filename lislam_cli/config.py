@@ -28,7 +28,14 @@ from .inputconfig import (
     parse_frames,
     parse_ground_truth,
 )
-from .observer import BiasSettings, GateSettings, LandmarkInit, ObserverForm, ObserverSettings
+from .observer import (
+    BiasSettings,
+    GateSettings,
+    LandmarkInit,
+    ObserverForm,
+    ObserverSettings,
+    PrepassSettings,
+)
 
 __all__ = ["DEFAULT_GAINS", "InitialEstimate", "RunConfig", "TopicConfig", "load_config"]
 
@@ -51,15 +58,19 @@ DEFAULT_BIAS = BiasSettings(
 )
 DEFAULT_GATE = GateSettings(factor=5.0, min_distance=0.5, reinit_after=3)
 DEFAULT_WARMUP = 10.0  # [s] landmarks seen before are re-initialised after it
+DEFAULT_PREPASS = PrepassSettings(duration=60.0, hold=4.0, average=0.25)  # bias warm start
 
 
 @dataclass(frozen=True)
 class InitialEstimate:
-    """The observer's initial ``(R^, v^, x^)``; landmarks start from their first frame."""
+    """The observer's initial ``(R^, v^, x^)`` and IMU bias estimates; landmarks start
+    from their first frame."""
 
     rotation: tuple[tuple[float, ...], ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [rad/s] initial b_g
+    accel_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m/s^2] initial b_a
 
     @property
     def R(self) -> Array:
@@ -88,7 +99,12 @@ class RunConfig:
 
     observer: ObserverSettings = field(
         default_factory=lambda: ObserverSettings(
-            DEFAULT_GAINS, ROS_GRAVITY, bias=DEFAULT_BIAS, gate=DEFAULT_GATE, warmup=DEFAULT_WARMUP
+            DEFAULT_GAINS,
+            ROS_GRAVITY,
+            bias=DEFAULT_BIAS,
+            gate=DEFAULT_GATE,
+            warmup=DEFAULT_WARMUP,
+            prepass=DEFAULT_PREPASS,
         )
     )
     initial: InitialEstimate = field(default_factory=InitialEstimate)
@@ -130,6 +146,7 @@ class RunConfig:
                     "decay": obs.bias.decay,
                     "decay_floor": obs.bias.decay_floor,
                     "decay_after": obs.bias.decay_after,
+                    "hold": obs.bias.hold,
                 },
                 "gate": {
                     "factor": obs.gate.factor,
@@ -137,11 +154,18 @@ class RunConfig:
                     "reinit_after": obs.gate.reinit_after,
                 },
                 "warmup": obs.warmup,
+                "prepass": {
+                    "duration": obs.prepass.duration,
+                    "hold": obs.prepass.hold,
+                    "average": obs.prepass.average,
+                },
             },
             "initial": {
-                "rotation": [list(r) for r in self.initial.rotation],
+                "attitude": {"quaternion_xyzw": so3.to_quaternion_xyzw(self.initial.R).tolist()},
                 "velocity": list(self.initial.velocity),
                 "position": list(self.initial.position),
+                "gyro_bias": list(self.initial.gyro_bias),
+                "accel_bias": list(self.initial.accel_bias),
             },
             "topics": {k: v for k, v in vars(self.topics).items() if v is not None},
             "frames": self.frames.as_dict(),
@@ -206,7 +230,7 @@ def _gains(data: Mapping[str, Any]) -> Gains:
 def _bias(data: Mapping[str, Any]) -> BiasSettings:
     names = (
         "k_tilt", "k_yaw", "k_map", "k_accel", "k_rot", "gyro_max", "accel_max", "settle",
-        "rot_window", "rot_ref", "rot_after", "decay", "decay_floor", "decay_after",
+        "rot_window", "rot_ref", "rot_after", "decay", "decay_floor", "decay_after", "hold",
     )  # fmt: skip
     _check_keys("observer.bias", data, set(names))
     values = {
@@ -250,6 +274,7 @@ def _observer(data: Mapping[str, Any]) -> ObserverSettings:
         "bias",
         "gate",
         "warmup",
+        "prepass",
     }
     _check_keys("observer", data, allowed)
     gains = _gains(_mapping("observer.gains", data.get("gains", {})))
@@ -280,7 +305,13 @@ def _observer(data: Mapping[str, Any]) -> ObserverSettings:
     warmup = _number("observer.warmup", data.get("warmup", DEFAULT_WARMUP))
     if warmup < 0.0:
         raise ConfigError(f"config key observer.warmup must be >= 0, got {warmup}")
-    return ObserverSettings(gains, gravity, form, init, max_dt, bias, gate, warmup)
+    raw_prepass = data.get("prepass", {})
+    prepass = (
+        PrepassSettings()
+        if raw_prepass is False
+        else _prepass(_mapping("observer.prepass", raw_prepass))
+    )
+    return ObserverSettings(gains, gravity, form, init, max_dt, bias, gate, warmup, prepass)
 
 
 def _rotation(data: Any) -> Array:
@@ -307,15 +338,36 @@ def _rotation(data: Any) -> Array:
 
 
 def _initial(data: Mapping[str, Any]) -> InitialEstimate:
-    _check_keys("initial", data, {"attitude", "velocity", "position"})
+    keys = {"attitude", "velocity", "position", "gyro_bias", "accel_bias"}
+    _check_keys("initial", data, keys)
     R = _rotation(data["attitude"]) if "attitude" in data else np.eye(3)
     v = _vector("initial.velocity", data.get("velocity", [0.0, 0.0, 0.0]))
     x = _vector("initial.position", data.get("position", [0.0, 0.0, 0.0]))
+    bg = _vector("initial.gyro_bias", data.get("gyro_bias", [0.0, 0.0, 0.0]))
+    ba = _vector("initial.accel_bias", data.get("accel_bias", [0.0, 0.0, 0.0]))
     return InitialEstimate(
         tuple(tuple(float(c) for c in row) for row in R),
         (v[0], v[1], v[2]),
         (x[0], x[1], x[2]),
+        (bg[0], bg[1], bg[2]),
+        (ba[0], ba[1], ba[2]),
     )
+
+
+def _prepass(data: Mapping[str, Any]) -> PrepassSettings:
+    _check_keys("observer.prepass", data, {"duration", "hold", "average"})
+    values = {
+        n: _number(f"observer.prepass.{n}", data.get(n, getattr(DEFAULT_PREPASS, n)))
+        for n in ("duration", "hold", "average")
+    }
+    for n, value in values.items():
+        if value < 0.0:
+            raise ConfigError(f"config key observer.prepass.{n} must be >= 0, got {value}")
+    if values["average"] > 1.0:
+        raise ConfigError(
+            f"config key observer.prepass.average must be <= 1, got {values['average']}"
+        )
+    return PrepassSettings(**values)
 
 
 def _topics(data: Mapping[str, Any]) -> TopicConfig:

@@ -10,7 +10,7 @@ first IMU sample; frames before it are counted and skipped.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -70,8 +70,12 @@ class Estimator:
         """Advance to the sample's stamp, hold its input from now on, return the estimate."""
         if self._state is None:
             init = self._initial
-            self._state = initial_state(
-                sample.stamp_ns, init.R, np.array(init.velocity), np.array(init.position)
+            self._state = replace(
+                initial_state(
+                    sample.stamp_ns, init.R, np.array(init.velocity), np.array(init.position)
+                ),
+                b_g=np.array(init.gyro_bias, dtype=np.float64),
+                b_a=np.array(init.accel_bias, dtype=np.float64),
             )
             self._last_correction_ns = sample.stamp_ns
         else:

@@ -58,7 +58,8 @@ P_ROT_WINDOW, P_ROT_REF = 19, 20  # its excitation normalisation: window [s], ra
 P_ROT_AFTER = 21  # the k_rot step only once elapsed >= rot_after [s]
 P_DECAY, P_DECAY_FLOOR, P_DECAY_AFTER = 22, 23, 24  # bias gains times
 # max(floor, tau / (tau + max(0, elapsed - after)))
-NPARAMS = 25
+P_HOLD = 25  # no bias update while elapsed < hold [s]
+NPARAMS = 26
 
 
 def pack_params(settings: ObserverSettings) -> Array:
@@ -68,7 +69,7 @@ def pack_params(settings: ObserverSettings) -> Array:
     magnitude ``g``, landmark init (0 measurement, 1 zero), ``k_tilt, k_yaw, k_map,
     k_accel, gyro_max, accel_max``, gate ``factor, min_distance, reinit_after``, the
     warm-up ``warmup`` [s], the bias ``settle`` [m], ``k_rot``, ``rot_window``,
-    ``rot_ref``, ``rot_after``, ``decay``, ``decay_floor`` and ``decay_after``. The
+    ``rot_ref``, ``rot_after``, ``decay``, ``decay_floor``, ``decay_after`` and ``hold``. The
     gravity direction ``d`` (``settings.gravity.d``) is the kernel's own argument.
     """
     g, b, gate = settings.gains, settings.bias, settings.gate
@@ -81,7 +82,7 @@ def pack_params(settings: ObserverSettings) -> Array:
             b.k_tilt, b.k_yaw, b.k_map, b.k_accel, b.gyro_max, b.accel_max,
             gate.factor, gate.min_distance, float(gate.reinit_after),
             settings.warmup, b.settle, b.k_rot, b.rot_window, b.rot_ref,
-            b.rot_after, b.decay, b.decay_floor, b.decay_after,
+            b.rot_after, b.decay, b.decay_floor, b.decay_after, b.hold,
         ],
         dtype=np.float64,
     )  # fmt: skip
@@ -252,6 +253,8 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
                 rho2 = rho2 / m
                 if rho2 > settle**2:
                     hb = h * settle**2 / rho2
+            if elapsed[0] < params[P_HOLD]:  # observer: held
+                hb = 0.0
             tau = params[P_DECAY]
             if tau > 0.0:  # observer._decay: the gain of a constant's running estimate
                 fd = tau / (tau + max(elapsed[0] - params[P_DECAY_AFTER], 0.0))

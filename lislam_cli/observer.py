@@ -38,6 +38,7 @@ __all__ = [
     "ObserverForm",
     "ObserverSettings",
     "ObserverState",
+    "PrepassSettings",
     "correct",
     "effective_gains",
     "initial_state",
@@ -86,6 +87,8 @@ class BiasSettings:
     ``max(decay_floor, decay / (decay + max(0, elapsed - decay_after)))`` — the gain of
     a running estimate of a constant (Robbins-Monro), so that the parasitic innovations
     of a long log average out instead of random-walking the estimate; 0: off.
+    ``hold`` [s]: no bias update at all while ``elapsed < hold`` (set by the prepass:
+    biases already estimated are not moved by a bad start's transient); 0: off.
     """
 
     k_tilt: float = 0.0
@@ -102,6 +105,7 @@ class BiasSettings:
     decay: float = 0.0
     decay_floor: float = 0.0
     decay_after: float = 0.0
+    hold: float = 0.0
 
     @property
     def enabled(self) -> bool:
@@ -128,6 +132,22 @@ class GateSettings:
 
 
 @dataclass(frozen=True)
+class PrepassSettings:
+    """The offline bias warm start (``prepass.py``, ``docs/observer.md`` section 5).
+
+    The first ``duration`` [s] of the log are run once for the IMU biases (their
+    estimates averaged over the last ``average`` fraction of that span); the log is then
+    run from its start with them, the bias gains' ``decay`` continued, and the bias
+    updates held for the first ``hold`` [s] of corrections (``BiasSettings.hold``).
+    ``duration = 0`` (or no bias estimation): off.
+    """
+
+    duration: float = 0.0
+    hold: float = 4.0
+    average: float = 0.25
+
+
+@dataclass(frozen=True)
 class ObserverSettings:
     """Everything the observer equations need besides the state.
 
@@ -144,6 +164,7 @@ class ObserverSettings:
     bias: BiasSettings = BiasSettings()
     gate: GateSettings = GateSettings()
     warmup: float = 0.0  # [s]
+    prepass: PrepassSettings = PrepassSettings()
 
 
 @dataclass(frozen=True)
@@ -370,7 +391,7 @@ def _update_biases(
         rho2 = float(np.mean(np.sum(r * r, axis=1)))
         if rho2 > bias.settle**2:
             h = h * bias.settle**2 / rho2
-    h = h * _decay(bias, state.elapsed)
+    h = 0.0 if state.elapsed < bias.hold else h * _decay(bias, state.elapsed)
     d_body = R_new.T @ settings.gravity.d
     eps = np.zeros(3)
     if bias.k_yaw > 0.0 or bias.k_map > 0.0:

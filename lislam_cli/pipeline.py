@@ -26,9 +26,10 @@ grow with the log's length. Output topics (names and types are part of the inter
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -43,9 +44,11 @@ from .config import RunConfig
 from .errors import LogError
 from .evaluation import InstantErrors
 from .groundtruth import load_map_file
-from .logread import LogReader, open_log
+from .logread import Log, LogReader, open_log
 from .logwrite import McapLogWriter
 from .mcapchunks import open_chunked
+from .prepass import PrepassDone, PrepassResult, PrepassRun, second_pass
+from .prepass import enabled as prepass_enabled
 from .resolve import ResolvedTopics, resolve_topics
 from .runblocks import (
     ERRORS_TOPIC,
@@ -58,7 +61,7 @@ from .runblocks import (
     BlockRun,
 )
 from .runinputs import Inputs, imu_frame_of, read_static_transforms
-from .runread import Feed, ProgressCallback, Read
+from .runread import BlockSink, Feed, ProgressCallback, Read
 
 __all__ = [
     "ERRORS_TOPIC",
@@ -114,6 +117,7 @@ class RunResult:
     errors: ErrorSummary | None
     warnings: tuple[str, ...] = ()
     partial: str | None = None  # why the input was read only in part (a damaged file)
+    prepass: PrepassResult | None = None  # the bias warm start, when one was run
 
     @property
     def duration(self) -> float:
@@ -175,6 +179,68 @@ def _gravity_mismatch(path: Path, config: RunConfig) -> str | None:
     return None
 
 
+class _Stream:
+    """One reading of a log into a block sink: topics resolved, the static transforms
+    and the IMU frame read, inputs converted and collected; :meth:`attach` the sink
+    (it may need the IMU frame) before :meth:`read_all`."""
+
+    def __init__(self, reader: Log, config: RunConfig, input_path: Path) -> None:
+        self.reader, self.path = reader, input_path
+        self.infos = infos = reader.topics()
+        self.topics = topics = resolve_topics(infos, config, input_path)
+        self.roles = roles = topics.roles()
+        tree = read_static_transforms(reader, topics.tf_static, config)
+        self.imu_frame = imu_frame_of(reader, topics.imu, config)
+        self.inputs = Inputs(config, topics, tree, self.imu_frame, input_path)
+        self.total = sum(infos[t].count for t in roles)
+        self.collector = Collector(
+            int(config.reorder_window * 1e9), str(input_path), topics.imu, collecting.BLOCK_EVENTS
+        )
+        self.counts = dict.fromkeys(roles, 0)
+        self.raw_reader = reader if isinstance(reader, LogReader) and reader.cdr else None
+        self.chunked_storage: Path | None = None
+        storage = _mcap_storage(input_path) if self.raw_reader is not None else None
+        if storage is not None and CHUNKED_READ:
+            types = {t: infos[t].msgtype for t in roles}
+            if chunk_readable(topics, types):
+                self.chunked_storage = storage
+
+    def attach(self, sink: BlockSink) -> None:
+        self.feed = Feed(self.inputs, self.collector, sink, self.path)
+        self.read = Read(
+            self.reader, self.inputs, self.feed, self.raw_reader, self.topics, self.infos,
+            self.path,
+        )  # fmt: skip
+
+    def read_all(self, progress: ProgressCallback | None) -> int:
+        """Read every message (chunk by chunk where possible), then release the last
+        block; the number of messages read."""
+        chunked = open_chunked(self.chunked_storage) if self.chunked_storage else None
+        if chunked is not None and self.raw_reader is not None:
+            try:
+                done = ChunkRead(chunked, self.raw_reader, self.read).all(
+                    self.counts, self.total, progress
+                )
+            finally:
+                chunked.close()
+        else:
+            done = self.read.all(self.counts, self.roles, self.total, progress)
+        self.read.finish()
+        self.feed.process(self.collector.release(final=True))
+        return done
+
+
+def _run_prepass(input_path: Path, config: RunConfig) -> PrepassResult:
+    """Read the log's first ``prepass.duration`` seconds into a :class:`PrepassRun`."""
+    with open_log(input_path) as reader:
+        stream = _Stream(reader, config, input_path)
+        sink = PrepassRun(config.observer, config.initial, config.backend)
+        stream.attach(sink)
+        with contextlib.suppress(PrepassDone):
+            stream.read_all(None)
+        return sink.result()
+
+
 def run_log(
     input_path: Path,
     output_path: Path | None = None,
@@ -195,45 +261,24 @@ def run_log(
     if config.ground_truth.map_file is not None:
         world = config.ground_truth.world_frame or "world"
         true_map = load_map_file(config.ground_truth.map_file, world)
+    prepass = None
+    run_config = config
+    if prepass_enabled(config.observer):
+        prepass = _run_prepass(input_path, config)
+        observer, initial = second_pass(config.observer, config.initial, prepass)
+        run_config = replace(config, observer=observer, initial=initial)
     with open_log(input_path) as reader:
         damage = reader.damage
-        infos = reader.topics()
-        topics = resolve_topics(infos, config, input_path)
-        roles = topics.roles()
-        tree = read_static_transforms(reader, topics.tf_static, config)
-        imu_frame = imu_frame_of(reader, topics.imu, config)
-        inputs = Inputs(config, topics, tree, imu_frame, input_path)
-        total = sum(infos[t].count for t in roles)
+        stream = _Stream(reader, config, input_path)
+        topics, inputs, collector = stream.topics, stream.inputs, stream.collector
         warnings: list[str] = []
         with McapLogWriter(out, force=force, inputs=(input_path,)) as writer:
-            run = BlockRun(config, writer, imu_frame, true_map)
-            collector = Collector(
-                int(config.reorder_window * 1e9),
-                str(input_path),
-                topics.imu,
-                collecting.BLOCK_EVENTS,
-            )
-            feed = Feed(inputs, collector, run, input_path)
-            counts = dict.fromkeys(roles, 0)
-            raw_reader = reader if isinstance(reader, LogReader) and reader.cdr else None
-            read = Read(reader, inputs, feed, raw_reader, topics, infos, input_path)
-            chunked = None
-            storage = _mcap_storage(input_path) if raw_reader is not None else None
-            if storage is not None and CHUNKED_READ:
-                types = {t: infos[t].msgtype for t in roles}
-                if chunk_readable(topics, types):
-                    chunked = open_chunked(storage)
-            if chunked is not None and raw_reader is not None:
-                try:
-                    done = ChunkRead(chunked, raw_reader, read).all(counts, total, progress)
-                finally:
-                    chunked.close()
-            else:
-                done = read.all(counts, roles, total, progress)
-            read.finish()
-            feed.process(collector.release(final=True))
+            run = BlockRun(run_config, writer, stream.imu_frame, true_map)
+            stream.attach(run)
+            read, counts = stream.read, stream.counts
+            done = stream.read_all(progress)
             if progress is not None:
-                progress(done, total)
+                progress(done, stream.total)
             est = run.estimator
             if not est.started:
                 raise LogError(f"{input_path}: topic {topics.imu}: no IMU message")
@@ -268,7 +313,8 @@ def run_log(
                     "config": yaml.safe_dump(config.as_dict(), sort_keys=True),
                     "imu_topic": topics.imu,
                     "landmark_topic": topics.landmarks,
-                    "imu_frame": imu_frame,
+                    "imu_frame": stream.imu_frame,
+                    **_prepass_metadata(prepass),
                 },
             )
     samples, last, rms_att, rms_vel, rms_lm = run.summary_values()
@@ -291,4 +337,15 @@ def run_log(
         errors=summary,
         warnings=tuple(warnings),
         partial=partial.get("partial_reason"),
+        prepass=prepass,
     )
+
+
+def _prepass_metadata(prepass: PrepassResult | None) -> dict[str, str]:
+    if prepass is None:
+        return {}
+    return {
+        "prepass_gyro_bias": " ".join(repr(c) for c in prepass.gyro_bias),
+        "prepass_accel_bias": " ".join(repr(c) for c in prepass.accel_bias),
+        "prepass_elapsed": repr(prepass.elapsed),
+    }

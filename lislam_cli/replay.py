@@ -10,11 +10,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
+from . import prepass
 from .alignment import align_4dof
 from .blockcore import Block, BlockEstimator, NonFiniteEstimateError
 from .blockerrors import MapSnapshots, block_errors
@@ -112,9 +113,44 @@ def replay(
     A non-finite estimate stops the replay (the scores say ``finite=False``). The
     ``backend`` is ``blockcore``'s: the whole stream in one compiled block (``auto``,
     ``numba``), or the reference ``Estimator`` one event at a time (``numpy``); the same
-    errors to rounding.
+    errors to rounding. With ``observer.prepass`` the biases are first estimated over
+    the log's beginning, as ``lislam run`` does (``prepass.py``); ``seconds_per_imu``
+    includes that time.
     """
     events = list(events)
+    spent = 0.0
+    if prepass.enabled(observer):
+        tic = time.perf_counter()
+        result = _prepass(events, observer, initial, backend)
+        spent = time.perf_counter() - tic
+        observer, initial = prepass.second_pass(observer, initial, result)
+    n_imu = max(sum(isinstance(e, ImuSample) for e in events), 1)
+    run = _replay(events, true_map, observer, initial, backend)
+    return replace(run, seconds_per_imu=run.seconds_per_imu + spent / n_imu)
+
+
+def _prepass(
+    events: list[Event], observer: ObserverSettings, initial: InitialEstimate, backend: str
+) -> prepass.PrepassResult:
+    """``prepass.PrepassEstimator`` over the events, as ``lislam run``'s prepass."""
+    imu = [e for e in events if isinstance(e, ImuSample)]
+    frames = tuple(e for e in events if isinstance(e, LandmarkFrame))
+    est = prepass.PrepassEstimator(observer, initial, backend)
+    values = np.array([[*e.gyro, *e.accel] for e in imu], dtype=np.float64).reshape(-1, 6)
+    try:
+        est.feed(np.array([e.stamp_ns for e in imu], dtype=np.int64), values, frames)
+    except NonFiniteEstimateError:  # the replay proper reports it
+        return prepass.PrepassResult((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0)
+    return est.result()
+
+
+def _replay(
+    events: list[Event],
+    true_map: LandmarkMap,
+    observer: ObserverSettings,
+    initial: InitialEstimate,
+    backend: str,
+) -> Replay:
     if backend != "numpy":
         try:
             return _replay_block(events, true_map, observer, initial, backend)

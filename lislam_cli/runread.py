@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from . import fastdecode, messages, schemas, so3
 from .blockcore import IMU, NonFiniteEstimateError
@@ -22,19 +22,24 @@ from .groundtruth import body_poses_from_msg
 from .logread import Log, LogReader, RawMessage, TopicInfo
 from .messages import format_stamp
 from .resolve import ResolvedTopics
-from .runblocks import BlockRun
 from .runinputs import MAX_ACCEL, MAX_GYRO, Copy, Inputs
 from .truthbatch import PoseBatcher
 
-__all__ = ["Feed", "ProgressCallback", "Read"]
+__all__ = ["BlockSink", "Feed", "ProgressCallback", "Read"]
 
 ProgressCallback = Callable[[int, int], None]
+
+
+class BlockSink(Protocol):
+    """What the collected blocks go to (``runblocks.BlockRun``, ``prepass.PrepassRun``)."""
+
+    def process(self, block: Released) -> None: ...
 
 
 class Feed:
     """Converted inputs into the collector; a block is processed whenever one is full."""
 
-    def __init__(self, inputs: Inputs, collector: Collector, run: BlockRun, path: Path) -> None:
+    def __init__(self, inputs: Inputs, collector: Collector, run: BlockSink, path: Path) -> None:
         self.inputs = inputs
         self.collector = collector
         self.run = run

@@ -13,6 +13,7 @@ from lislam_cli.config import (
     DEFAULT_BIAS,
     DEFAULT_GAINS,
     DEFAULT_GATE,
+    DEFAULT_PREPASS,
     DEFAULT_WARMUP,
     InitialEstimate,
     RunConfig,
@@ -26,7 +27,12 @@ from lislam_cli.simulate import Figure8Scenario, simulate
 numba_only = pytest.mark.skipif(not fastcore.HAVE_NUMBA, reason="numba not installed")
 
 DEFAULTS = ObserverSettings(
-    DEFAULT_GAINS, ROS_GRAVITY, bias=DEFAULT_BIAS, gate=DEFAULT_GATE, warmup=DEFAULT_WARMUP
+    DEFAULT_GAINS,
+    ROS_GRAVITY,
+    bias=DEFAULT_BIAS,
+    gate=DEFAULT_GATE,
+    warmup=DEFAULT_WARMUP,
+    prepass=DEFAULT_PREPASS,
 )
 
 
@@ -94,6 +100,10 @@ def _assert_equal(a: BlockResult, b: BlockResult) -> None:
 SETTINGS = [
     DEFAULTS,
     dataclasses.replace(DEFAULTS, warmup=4.0),  # the warm-up re-initialisation happens
+    # a second pass after a prepass: biases held, then the decay schedule continued
+    dataclasses.replace(
+        DEFAULTS, bias=dataclasses.replace(DEFAULT_BIAS, hold=2.0, decay_after=-20.0)
+    ),
     ObserverSettings(Gains(2.0, 2.0, 1.0, 4.0), ROS_GRAVITY, ObserverForm.SUM),  # the paper
     ObserverSettings(
         DEFAULT_GAINS, PAPER_GRAVITY, landmark_init=LandmarkInit.ZERO, bias=DEFAULT_BIAS

@@ -59,8 +59,14 @@ def _close(fast: Array, ref: Array, what: str, tol: float = 1e-12) -> None:
     np.testing.assert_allclose(fast, ref, rtol=tol, atol=tol * scale, err_msg=what)
 
 
+_FLOATS = ("R", "v", "x", "p", "b_g", "b_a", "R_last")
+
+
 def _same(
-    fast: tuple[ObserverState, Correction], ref: tuple[ObserverState, Correction], k: int
+    fast: tuple[ObserverState, Correction],
+    ref: tuple[ObserverState, Correction],
+    k: int,
+    tol: float = 1e-12,
 ) -> None:
     (fs, fc), (rs, rc) = fast, ref
     assert fs.stamp_ns == rs.stamp_ns
@@ -68,19 +74,41 @@ def _same(
     np.testing.assert_array_equal(fs.rejected, rs.rejected)
     np.testing.assert_array_equal(_flags(fs), _flags(rs))
     assert fs.elapsed == pytest.approx(rs.elapsed, rel=1e-14, abs=1e-15)
-    for name in ("R", "v", "x", "p", "b_g", "b_a", "R_last"):
-        _close(getattr(fs, name), getattr(rs, name), f"frame {k}: state.{name}")
+    for name in _FLOATS:
+        _close(getattr(fs, name), getattr(rs, name), f"frame {k}: state.{name}", tol)
     # the excitation is built from the body rate vee(A - A^T) / 2h, A = R_last^T R: with
     # h = 1e-4 s the two rotations differ by ~1e-5 rad, so a 1e-16 difference in A (numpy's
     # matrix product against the kernel's sums) is ~1e-11 in the rate; found by hypothesis
     # (SUM form, k_rot 1, rot_window 4.7 s, seed 0: 5e-12 in one frame, decay off)
-    _close(fs.excitation, rs.excitation, f"frame {k}: state.excitation", tol=1e-10)
+    excitation_tol = max(tol, 1e-10)
+    _close(fs.excitation, rs.excitation, f"frame {k}: state.excitation", excitation_tol)
     assert fc.stamp_ns == rc.stamp_ns
     assert fc.h == rc.h, f"frame {k}: h"
     for name in ("ids", "new_ids", "rejected_ids"):
         np.testing.assert_array_equal(getattr(fc, name), getattr(rc, name), err_msg=name)
-    _close(fc.innovations, rc.innovations, f"frame {k}: innovations")
-    _close(fc.omega_delta, rc.omega_delta, f"frame {k}: omega_delta")
+    _close(fc.innovations, rc.innovations, f"frame {k}: innovations", tol)
+    _close(fc.omega_delta, rc.omega_delta, f"frame {k}: omega_delta", tol)
+
+
+def _discrete(c: tuple[ObserverState, Correction]) -> tuple[object, ...]:
+    s, r = c
+    return (
+        s.ids.tolist(), s.rejected.tolist(), _flags(s).tolist(), r.h,
+        r.new_ids.tolist(), r.rejected_ids.tolist(),
+    )  # fmt: skip
+
+
+def _sensitivity(a: tuple[ObserverState, Correction], b: tuple[ObserverState, Correction]) -> float:
+    """The largest relative difference between two reference results (``_close``'s
+    scale): how far rounding-level differences in the input state have grown."""
+    worst = 0.0
+    pairs = [(getattr(a[0], n), getattr(b[0], n)) for n in _FLOATS]
+    pairs += [(a[1].innovations, b[1].innovations), (a[1].omega_delta, b[1].omega_delta)]
+    for x, y in pairs:
+        if x.size:
+            scale = max(1.0, float(np.max(np.abs(y))))
+            worst = max(worst, float(np.max(np.abs(x - y))) / scale)
+    return worst
 
 
 def _flags(s: ObserverState) -> NDArray[np.bool_]:
@@ -128,6 +156,12 @@ def _run(
         start = replace(start, b_g=rng.normal(size=3) * 0.05, b_a=rng.normal(size=3) * 0.2)
     moved = np.zeros((pool, 3))
     ref = fast = start
+    # threaded, rounding differences grow with the observer's own dynamics (high gains,
+    # h up to 0.1 s): a shadow reference started 1e-15 rad away measures that growth, and
+    # the two codes must agree within 100 times it (and never worse than 1e-12 needs);
+    # where the shadow takes another discrete decision (a gate at its threshold), the
+    # reference itself is discontinuous and the comparison ends there
+    shadow = replace(start, R=start.R @ so3.exp(np.array([1e-15, -1e-15, 1e-15])))
     rejections = 0
     params = fastcorrect.pack_params(settings)
     gated = settings.gate.factor > 0.0
@@ -144,12 +178,20 @@ def _run(
             _raises_same(err, lambda: fastcorrect.correct_state(fast, ids, y, h, settings, params))  # noqa: B023
             return rejections
         have = fastcorrect.correct_state(fast, ids, y, h, settings, params)
-        _same(have, want, k)
+        tol = 1e-12
+        if threaded:
+            other = observer.correct(shadow, ids, y, h, settings)
+            if _discrete(other) != _discrete(want):
+                return rejections
+            tol = max(tol, 100.0 * _sensitivity(other, want))
+        _same(have, want, k, tol)
         rejections += len(want[1].rejected_ids) > 0
         gyro, accel = rng.normal(size=3) * 0.5, rng.normal(size=3) * 2.0 - settings.gravity.vector
         stamp = ref.stamp_ns + int(rng.integers(0, 20_000_000))
         truth = observer.propagate(truth, gyro, accel, stamp, settings.gravity)
         ref = observer.propagate(want[0], gyro, accel, stamp, settings.gravity)
+        if threaded:
+            shadow = observer.propagate(other[0], gyro, accel, stamp, settings.gravity)
         fast = observer.propagate(
             have[0] if threaded else want[0], gyro, accel, stamp, settings.gravity
         )
@@ -219,6 +261,9 @@ def _settings(draw: st.DrawFn, tame: bool = True) -> ObserverSettings:
             decay_floor=draw(st.floats(0.0, 1.0)),
             decay_after=draw(st.sampled_from([0.0, 0.1, 0.5])),
         )
+    # drawn last, so that the examples drawn before it existed are still drawn
+    if bias.enabled and draw(st.booleans()):  # the bias updates held (a second pass)
+        bias = replace(bias, hold=draw(st.sampled_from([0.05, 0.2, 0.6])))
     return ObserverSettings(
         Gains(k_R, k_v, k_x, k_p),
         gravity,
@@ -395,8 +440,8 @@ def test_pack_params_layout() -> None:
     assert p[fastcorrect.P_INIT] == 0.0  # measurement
     assert p[fastcorrect.P_K_MAP] == s.bias.k_map
     assert p[fastcorrect.P_GATE_REINIT] == s.gate.reinit_after
-    assert (p[f.P_DECAY], p[f.P_DECAY_FLOOR], p[f.P_DECAY_AFTER]) == (
-        s.bias.decay, s.bias.decay_floor, s.bias.decay_after,
+    assert (p[f.P_DECAY], p[f.P_DECAY_FLOOR], p[f.P_DECAY_AFTER], p[f.P_HOLD]) == (
+        s.bias.decay, s.bias.decay_floor, s.bias.decay_after, s.bias.hold,
     )  # fmt: skip
 
 

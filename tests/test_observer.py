@@ -548,6 +548,33 @@ def test_decay_scales_every_bias_step(
     assert not np.allclose(a.b_a, state.b_a)
 
 
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(0.01, 10.0))
+def test_hold_keeps_the_biases_until_it_ends(seed: int, hold: float) -> None:
+    """``hold``: no bias update while ``elapsed < hold``, the unheld one from then on;
+    the robot, the map and the excitation are not affected."""
+    rng = np.random.default_rng(seed)
+    state, y = _frame_state()
+    state = replace(state, R_last=state.R @ so3.exp(rng.normal(size=3) * 0.05))
+    shifted = y + rng.normal(size=y.shape) * 0.05
+    free = BiasSettings(k_tilt=0.5, k_map=0.3, k_accel=2.0, k_rot=5.0, rot_window=2.0)
+    on = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=replace(free, hold=hold))
+    off = replace(on, bias=free)
+    early = replace(state, elapsed=0.99 * hold)
+    held, _ = correct(early, state.ids, shifted, 0.05, on)
+    moved, _ = correct(early, state.ids, shifted, 0.05, off)
+    assert np.array_equal(held.b_g, state.b_g)
+    assert np.array_equal(held.b_a, state.b_a)
+    assert not np.array_equal(moved.b_a, state.b_a)
+    for name in ("R", "v", "x", "p", "excitation"):
+        assert np.array_equal(getattr(held, name), getattr(moved, name))
+    late = replace(state, elapsed=hold)
+    a, _ = correct(late, state.ids, shifted, 0.05, on)
+    b, _ = correct(late, state.ids, shifted, 0.05, off)
+    assert np.array_equal(a.b_g, b.b_g)
+    assert np.array_equal(a.b_a, b.b_a)
+
+
 def test_r_last_is_the_attitude_after_each_correction() -> None:
     """``R_last`` follows every correction with ``h > 0`` (also empty or gated-out frames),
     not a frame of ``h = 0``; a new state has none (zeros: no body rate)."""

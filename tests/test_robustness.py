@@ -16,7 +16,7 @@ from lislam_cli.config import InitialEstimate, RunConfig
 from lislam_cli.estimator import Estimator
 from lislam_cli.events import ImuSample, LandmarkFrame
 from lislam_cli.gains import Gains
-from lislam_cli.observer import BiasSettings
+from lislam_cli.observer import BiasSettings, PrepassSettings
 from lislam_cli.replay import Replay, replay
 from lislam_cli.simulate import Figure8Scenario, simulate
 
@@ -149,7 +149,11 @@ def test_settled_integrators_and_warmup_let_random_bad_attitudes_converge() -> N
     sim = simulate(Figure8Scenario(duration=25.0, seed=0))
     events = list(sim.events())
     rng = np.random.default_rng(12345)
-    before = replace(DEFAULT, bias=replace(DEFAULT.bias, settle=0.0), warmup=0.0)
+    # without settle and warm-up, and without the prepass (a later addition, which also
+    # lets these attitudes converge: the default run below has it)
+    before = replace(
+        DEFAULT, bias=replace(DEFAULT.bias, settle=0.0), warmup=0.0, prepass=PrepassSettings()
+    )
     converged = {"default": 0, "before": 0}
     for _ in range(3):
         q = rng.normal(size=4)
