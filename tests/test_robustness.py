@@ -6,18 +6,23 @@ The semi-real EuRoC checks run when ``../shared/realdata`` is present (else skip
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
+from realdata import need
 
 from lislam_cli import so3
 from lislam_cli.alignment import align_4dof
 from lislam_cli.config import InitialEstimate, RunConfig
 from lislam_cli.estimator import Estimator
-from lislam_cli.events import ImuSample, LandmarkFrame
+from lislam_cli.euroc import EurocScenario, EurocSimulation, load_euroc
+from lislam_cli.events import Event, ImuSample, LandmarkFrame
 from lislam_cli.gains import Gains
 from lislam_cli.observer import BiasSettings, PrepassSettings
+from lislam_cli.pipeline import run_log
 from lislam_cli.replay import Replay, replay
+from lislam_cli.simlog import write_simulation
 from lislam_cli.simulate import Figure8Scenario, simulate
 
 DEFAULT = RunConfig().observer
@@ -178,3 +183,56 @@ def test_replay_backends_agree() -> None:
         np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-9, atol=1e-11)
     assert a.scores().tilt_deg == pytest.approx(b.scores().tilt_deg, rel=1e-9)
     assert a.scores().position_4dof == pytest.approx(b.scores().position_4dof, rel=1e-9)
+
+
+def _euroc(seed: int) -> tuple[EurocSimulation, list[Event], InitialEstimate]:
+    d = need("euroc_v1_02_medium")
+    sim = load_euroc(
+        EurocScenario(d / "imu0.csv", d / "groundtruth.csv", d / "cam0_sensor.yaml", seed=seed)
+    )
+    R, v, x = sim.gt_rotations[0], sim.gt_velocities[0], sim.gt_positions[0]
+    truth = InitialEstimate(
+        tuple(tuple(float(c) for c in r) for r in R),
+        (float(v[0]), float(v[1]), float(v[2])),
+        (float(x[0]), float(x[1]), float(x[2])),
+    )
+    return sim, list(sim.imu_frame_events()), truth
+
+
+@pytest.mark.parametrize("seed", [1, 7])
+def test_euroc_meets_issue_4_targets(seed: int) -> None:
+    """Issue 4's targets on the semi-real EuRoC log (real IMU), from a bad and from the
+    true start, RMS after 10 s (seed 1 was the worst layout without the prepass, 7 the
+    worst held-out one with it); without the prepass the landmarks miss 5 cm."""
+    sim, events, truth = _euroc(seed)
+    once = replace(DEFAULT, prepass=PrepassSettings())
+    for start in (InitialEstimate(), truth):
+        s = replay(events, sim.true_map, DEFAULT, start).scores(10.0)
+        assert s.finite
+        assert s.tilt_deg < 1.0
+        assert s.body_velocity < 0.1
+        assert s.landmark < 0.05
+        assert s.position_4dof < 0.15
+    plain = replay(events, sim.true_map, once, InitialEstimate()).scores(10.0)
+    assert plain.landmark > 0.05
+
+
+def test_euroc_run_from_the_command_line(tmp_path: Path) -> None:
+    """The same through ``lislam run`` on the semi-real MCAP log: the prepass runs, and
+    the run summary's landmark RMS after 10 s is below 5 cm."""
+    d = need("euroc_v1_02_medium")
+    log = tmp_path / "v1_02.mcap"
+    sim = load_euroc(
+        EurocScenario(d / "imu0.csv", d / "groundtruth.csv", d / "cam0_sensor.yaml", seed=1)
+    )
+    write_simulation(sim, log)
+    result = run_log(log, tmp_path / "out.mcap", RunConfig())
+    assert result.prepass is not None
+    assert result.errors is not None
+    e = result.errors
+    assert e.settled_rms_landmark < 0.05
+    assert np.degrees(e.settled_rms_reduced_attitude) < 1.0
+    assert e.settled_rms_body_velocity < 0.1
+    # the dataset's own bias estimates: the prepass is close to them
+    assert np.linalg.norm(np.array(result.prepass.gyro_bias) - sim.gt_gyro_bias[0]) < 0.01
+    assert np.linalg.norm(np.array(result.prepass.accel_bias) - sim.gt_accel_bias[0]) < 0.05
