@@ -172,17 +172,14 @@ class BlockEstimator:
     def biases(self) -> tuple[Array, Array, float]:
         """The bias estimates ``(b_g, b_a)`` and ``elapsed`` [s] (the sum of the
         correction durations) after the blocks run so far; the initial ones before."""
-        if self.backend == "numpy":
-            if not self._reference.started:
-                i = self.initial
-                return np.array(i.gyro_bias), np.array(i.accel_bias), 0.0
+        if self.backend == "numpy" and self._reference.started:
             s = self._reference.state
             return s.b_g.copy(), s.b_a.copy(), s.elapsed
-        if self._compiled is None:
-            i = self.initial
-            return np.array(i.gyro_bias), np.array(i.accel_bias), 0.0
-        c = self._compiled
-        return c.b[:3].copy(), c.b[3:].copy(), float(c.elapsed[0])
+        if self.backend != "numpy" and self._compiled is not None:
+            c = self._compiled
+            return c.b[:3].copy(), c.b[3:].copy(), float(c.elapsed[0])
+        i = self.initial
+        return np.array(i.gyro_bias), np.array(i.accel_bias), 0.0
 
     def run(self, block: Block) -> BlockResult:
         """Process one block (after the previous one)."""

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import fastcore, fastcorrect, kernelcache
-from .jitkit import jit, so3_coefficients
+from .jitkit import flow, jit
 
 __all__ = ["block_kernel"]
 
@@ -29,56 +29,6 @@ Bools = NDArray[np.bool_]
 
 if fastcore.HAVE_NUMBA:  # pragma: no cover - depends on the environment
     _correct_frame = fastcorrect.correct_frame_kernel()  # compiled on its first call
-
-
-@jit
-def flow(
-    R: Array,
-    v: Array,
-    x: Array,
-    w: Array,
-    a: Array,
-    h: float,
-    g: Array,
-    Ro: Array,
-    vo: Array,
-    xo: Array,
-) -> None:
-    """``observer.propagate`` for input ``w, a`` (biases removed) over ``h``."""
-    p0, p1, p2 = w[0] * h, w[1] * h, w[2] * h
-    theta2 = p0 * p0 + p1 * p1 + p2 * p2
-    ae, be, b1, c1, c2, d2 = so3_coefficients(theta2)
-    K = np.zeros((3, 3))
-    K[0, 1], K[0, 2] = -p2, p1
-    K[1, 0], K[1, 2] = p2, -p0
-    K[2, 0], K[2, 1] = -p1, p0
-    K2 = np.empty((3, 3))
-    for r in range(3):
-        for q in range(3):
-            K2[r, q] = K[r, 0] * K[0, q] + K[r, 1] * K[1, q] + K[r, 2] * K[2, q]
-    dv = np.empty(3)
-    dx = np.empty(3)
-    for r in range(3):
-        s1 = 0.0
-        s2 = 0.0
-        for q in range(3):
-            eye = 1.0 if r == q else 0.0
-            s1 += (eye + b1 * K[r, q] + c1 * K2[r, q]) * a[q]
-            s2 += (0.5 * eye + c2 * K[r, q] + d2 * K2[r, q]) * a[q]
-        dv[r] = s1
-        dx[r] = s2
-    for r in range(3):
-        Rdx = R[r, 0] * dx[0] + R[r, 1] * dx[1] + R[r, 2] * dx[2]
-        Rdv = R[r, 0] * dv[0] + R[r, 1] * dv[1] + R[r, 2] * dv[2]
-        xo[r] = x[r] + v[r] * h + Rdx * (h * h) + g[r] * (0.5 * h * h)
-        vo[r] = v[r] + Rdv * h + g[r] * h
-    for r in range(3):
-        for q in range(3):
-            acc = 0.0
-            for m in range(3):
-                e_mq = (1.0 if m == q else 0.0) + ae * K[m, q] + be * K2[m, q]
-                acc += R[r, m] * e_mq
-            Ro[r, q] = acc
 
 
 @jit

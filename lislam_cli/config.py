@@ -227,22 +227,31 @@ def _gains(data: Mapping[str, Any]) -> Gains:
         raise ConfigError(f"config key observer.gains: {err}") from err
 
 
+def _fractions_and_rates(
+    section: str,
+    data: Mapping[str, Any],
+    names: tuple[str, ...],
+    defaults: object,
+    fractions: tuple[str, ...],
+) -> dict[str, float]:
+    """The numbers ``names`` of ``section`` (the defaults' where absent), each >= 0 and
+    the ``fractions`` among them <= 1."""
+    _check_keys(section, data, set(names))
+    values = {n: _number(f"{section}.{n}", data.get(n, getattr(defaults, n))) for n in names}
+    for n, value in values.items():
+        if value < 0.0:
+            raise ConfigError(f"config key {section}.{n} must be >= 0, got {value}")
+        if n in fractions and value > 1.0:
+            raise ConfigError(f"config key {section}.{n} must be <= 1, got {value}")
+    return values
+
+
 def _bias(data: Mapping[str, Any]) -> BiasSettings:
     names = (
         "k_tilt", "k_yaw", "k_map", "k_accel", "k_rot", "gyro_max", "accel_max", "settle",
         "rot_window", "rot_ref", "rot_after", "decay", "decay_floor", "decay_after", "hold",
     )  # fmt: skip
-    _check_keys("observer.bias", data, set(names))
-    values = {
-        n: _number(f"observer.bias.{n}", data.get(n, getattr(DEFAULT_BIAS, n))) for n in names
-    }
-    for n, value in values.items():
-        if value < 0.0:
-            raise ConfigError(f"config key observer.bias.{n} must be >= 0, got {value}")
-    if values["decay_floor"] > 1.0:
-        raise ConfigError(
-            f"config key observer.bias.decay_floor must be <= 1, got {values['decay_floor']}"
-        )
+    values = _fractions_and_rates("observer.bias", data, names, DEFAULT_BIAS, ("decay_floor",))
     if values["rot_window"] > 0.0 and values["rot_ref"] <= 0.0:
         raise ConfigError("config key observer.bias.rot_ref must be > 0 when rot_window > 0")
     return BiasSettings(**values)
@@ -355,18 +364,8 @@ def _initial(data: Mapping[str, Any]) -> InitialEstimate:
 
 
 def _prepass(data: Mapping[str, Any]) -> PrepassSettings:
-    _check_keys("observer.prepass", data, {"duration", "hold", "average"})
-    values = {
-        n: _number(f"observer.prepass.{n}", data.get(n, getattr(DEFAULT_PREPASS, n)))
-        for n in ("duration", "hold", "average")
-    }
-    for n, value in values.items():
-        if value < 0.0:
-            raise ConfigError(f"config key observer.prepass.{n} must be >= 0, got {value}")
-    if values["average"] > 1.0:
-        raise ConfigError(
-            f"config key observer.prepass.average must be <= 1, got {values['average']}"
-        )
+    names = ("duration", "hold", "average")
+    values = _fractions_and_rates("observer.prepass", data, names, DEFAULT_PREPASS, ("average",))
     return PrepassSettings(**values)
 
 

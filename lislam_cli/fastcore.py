@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from . import kernelcache
 from .errors import ObserverError
-from .jitkit import HAVE_NUMBA, SMALL, so3_coefficients
+from .jitkit import HAVE_NUMBA, SMALL, flow, rotation_step
 
 __all__ = [
     "HAVE_NUMBA",
@@ -112,7 +112,7 @@ def _numba_source() -> Callable[..., None]:  # pragma: no cover - compiled
         R0: Array,
         v0: Array,
         x0: Array,
-        phi: Array,
+        omega: Array,
         a: Array,
         h: Array,
         g: Array,
@@ -120,55 +120,10 @@ def _numba_source() -> Callable[..., None]:  # pragma: no cover - compiled
         vs: Array,
         xs: Array,
     ) -> None:
-        R = R0.copy()
-        v = v0.copy()
-        x = x0.copy()
-        K = np.zeros((3, 3))
-        K2 = np.zeros((3, 3))
-        Rn = np.zeros((3, 3))
-        dv = np.zeros(3)
-        dx = np.zeros(3)
-        for j in range(h.shape[0]):
-            p0, p1, p2 = phi[j, 0], phi[j, 1], phi[j, 2]
-            theta2 = p0 * p0 + p1 * p1 + p2 * p2
-            ae, be, b1, c1, c2, d2 = so3_coefficients(theta2)
-            K[0, 1], K[0, 2] = -p2, p1
-            K[1, 0], K[1, 2] = p2, -p0
-            K[2, 0], K[2, 1] = -p1, p0
-            for r in range(3):
-                for q in range(3):
-                    K2[r, q] = K[r, 0] * K[0, q] + K[r, 1] * K[1, q] + K[r, 2] * K[2, q]
-            hj = h[j]
-            for r in range(3):
-                s1 = 0.0
-                s2 = 0.0
-                for q in range(3):
-                    eye = 1.0 if r == q else 0.0
-                    s1 += (eye + b1 * K[r, q] + c1 * K2[r, q]) * a[j, q]
-                    s2 += (0.5 * eye + c2 * K[r, q] + d2 * K2[r, q]) * a[j, q]
-                dv[r] = s1
-                dx[r] = s2
-            for r in range(3):
-                Rdx = R[r, 0] * dx[0] + R[r, 1] * dx[1] + R[r, 2] * dx[2]
-                x[r] = x[r] + v[r] * hj + Rdx * (hj * hj) + g[r] * (0.5 * hj * hj)
-            for r in range(3):
-                Rdv = R[r, 0] * dv[0] + R[r, 1] * dv[1] + R[r, 2] * dv[2]
-                v[r] = v[r] + Rdv * hj + g[r] * hj
-            for r in range(3):
-                for q in range(3):
-                    acc = 0.0
-                    for m in range(3):
-                        e_mq = (1.0 if m == q else 0.0) + ae * K[m, q] + be * K2[m, q]
-                        acc += R[r, m] * e_mq
-                    Rn[r, q] = acc
-            for r in range(3):
-                for q in range(3):
-                    R[r, q] = Rn[r, q]
-            for r in range(3):
-                vs[j, r] = v[r]
-                xs[j, r] = x[r]
-                for q in range(3):
-                    Rs[j, r, q] = R[r, q]
+        if h.shape[0]:
+            flow(R0, v0, x0, omega[0], a[0], h[0], g, Rs[0], vs[0], xs[0])
+        for j in range(1, h.shape[0]):  # each step from the previous one's output
+            flow(Rs[j - 1], vs[j - 1], xs[j - 1], omega[j], a[j], h[j], g, Rs[j], vs[j], xs[j])
 
     return kernel
 
@@ -214,19 +169,18 @@ def propagate_batch(
     zero = np.zeros(3)
     omega = np.asarray(gyro, dtype=np.float64).reshape(-1, 3) - (zero if b_g is None else b_g)
     a = np.asarray(accel, dtype=np.float64).reshape(-1, 3) - (zero if b_a is None else b_a)
-    phi = omega * h[:, None]
     g = np.asarray(gravity_vector, dtype=np.float64)
     R0 = np.ascontiguousarray(R, dtype=np.float64)
     v0 = np.ascontiguousarray(v, dtype=np.float64)
     x0 = np.ascontiguousarray(x, dtype=np.float64)
     chosen = ("numba" if HAVE_NUMBA else "numpy") if backend == "auto" else backend
     if chosen == "numpy":
-        return _numpy_propagate(R0, v0, x0, phi, a, h, g)
+        return _numpy_propagate(R0, v0, x0, omega * h[:, None], a, h, g)
     if chosen != "numba":
         raise ObserverError(f"unknown backend {backend!r} (auto, numpy or numba)")
     k = len(h)
     Rs, vs, xs = np.empty((k, 3, 3)), np.empty((k, 3)), np.empty((k, 3))
-    _kernel()(R0, v0, x0, np.ascontiguousarray(phi), np.ascontiguousarray(a), h, g, Rs, vs, xs)
+    _kernel()(R0, v0, x0, np.ascontiguousarray(omega), np.ascontiguousarray(a), h, g, Rs, vs, xs)
     return Rs, vs, xs
 
 
@@ -257,25 +211,10 @@ def _correct_source() -> Callable[..., None]:  # pragma: no cover - compiled
         om0 = k_R * (d[1] * s[2] - d[2] * s[1])
         om1 = k_R * (d[2] * s[0] - d[0] * s[2])
         om2 = k_R * (d[0] * s[1] - d[1] * s[0])
-        p0, p1, p2 = om0 * h, om1 * h, om2 * h
-        theta2 = p0 * p0 + p1 * p1 + p2 * p2
-        ae, be, b1, c1, _, _ = so3_coefficients(theta2)
-        K = np.zeros((3, 3))
-        K[0, 1], K[0, 2] = -p2, p1
-        K[1, 0], K[1, 2] = p2, -p0
-        K[2, 0], K[2, 1] = -p1, p0
         Q = np.empty((3, 3))
         J = np.empty((3, 3))
-        for a in range(3):
-            for b in range(3):
-                K2 = K[a, 0] * K[0, b] + K[a, 1] * K[1, b] + K[a, 2] * K[2, b]
-                eye = 1.0 if a == b else 0.0
-                Q[a, b] = eye + ae * K[a, b] + be * K2
-                J[a, b] = (eye + b1 * K[a, b] + c1 * K2) * h
         Rn = np.empty((3, 3))
-        for a in range(3):
-            for b in range(3):
-                Rn[a, b] = Q[a, 0] * R[0, b] + Q[a, 1] * R[1, b] + Q[a, 2] * R[2, b]
+        rotation_step(om0 * h, om1 * h, om2 * h, h, R, Q, J, Rn)
         dv = v - v_z
         dx = x - x_z
         for a in range(3):

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from . import kernelcache
 from .errors import ObserverError
 from .fastcore import HAVE_NUMBA, _compiled
-from .jitkit import so3_coefficients, solve3
+from .jitkit import rotation_step, solve3
 from .observer import (
     Correction,
     LandmarkInit,
@@ -203,26 +203,11 @@ def _frame_source() -> Callable[..., tuple[int, float]]:  # pragma: no cover - c
             g_c = g_mag * d[c]
             v_z[c] = a_z * g_c
             x_z[c] = g_c / (m * k_v)
-        # Q = so3.exp(phi), J = so3.gamma1(phi) h: the same branches as so3
-        p0, p1, p2 = omega[0] * h, omega[1] * h, omega[2] * h
-        theta2 = p0 * p0 + p1 * p1 + p2 * p2
-        ae, be, b1, c1, _, _ = so3_coefficients(theta2)
-        K = np.zeros((3, 3))
-        K[0, 1], K[0, 2] = -p2, p1
-        K[1, 0], K[1, 2] = p2, -p0
-        K[2, 0], K[2, 1] = -p1, p0
+        # Q = so3.exp(phi), J = so3.gamma1(phi) h, Rn = Q R
         Q = np.empty((3, 3))
         J = np.empty((3, 3))
-        for a in range(3):
-            for b in range(3):
-                K2 = K[a, 0] * K[0, b] + K[a, 1] * K[1, b] + K[a, 2] * K[2, b]
-                eye = 1.0 if a == b else 0.0
-                Q[a, b] = eye + ae * K[a, b] + be * K2
-                J[a, b] = (eye + b1 * K[a, b] + c1 * K2) * h
         Rn = np.empty((3, 3))
-        for a in range(3):
-            for b in range(3):
-                Rn[a, b] = Q[a, 0] * R[0, b] + Q[a, 1] * R[1, b] + Q[a, 2] * R[2, b]
+        rotation_step(omega[0] * h, omega[1] * h, omega[2] * h, h, R, Q, J, Rn)
         # observer._update_biases, from the estimate before the correction
         k_tilt, k_yaw, k_map, k_acc = (
             params[P_K_TILT], params[P_K_YAW], params[P_K_MAP], params[P_K_ACCEL]

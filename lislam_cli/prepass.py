@@ -118,11 +118,7 @@ class PrepassEstimator:
         if self.start_ns is None:
             if len(imu_stamps) == 0:
                 return False  # frames before the first IMU sample: skipped by the run too
-            self.start_ns = self._done = int(imu_stamps[0])
-            frames_before = tuple(f for f in frames if f.stamp_ns < self._done)
-            if frames_before:
-                none, empty = np.zeros(0, dtype=np.int64), np.zeros((0, 3))
-                self.estimator.run(Block.merge(none, empty, empty, none, frames_before))
+            self.start_ns = self._done = int(imu_stamps[0])  # earlier frames: skipped
         start, end = self.start_ns, self.end_ns
         assert end is not None
         f_stamps = np.array([f.stamp_ns for f in frames], dtype=np.int64)

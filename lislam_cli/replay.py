@@ -129,12 +129,16 @@ def replay(
     return replace(run, seconds_per_imu=run.seconds_per_imu + spent / n_imu)
 
 
+def _imu_and_frames(events: list[Event]) -> tuple[list[ImuSample], tuple[LandmarkFrame, ...]]:
+    imu = [e for e in events if isinstance(e, ImuSample)]
+    return imu, tuple(e for e in events if isinstance(e, LandmarkFrame))
+
+
 def _prepass(
     events: list[Event], observer: ObserverSettings, initial: InitialEstimate, backend: str
 ) -> prepass.PrepassResult:
     """``prepass.PrepassEstimator`` over the events, as ``lislam run``'s prepass."""
-    imu = [e for e in events if isinstance(e, ImuSample)]
-    frames = tuple(e for e in events if isinstance(e, LandmarkFrame))
+    imu, frames = _imu_and_frames(events)
     est = prepass.PrepassEstimator(observer, initial, backend)
     values = np.array([[*e.gyro, *e.accel] for e in imu], dtype=np.float64).reshape(-1, 6)
     try:
@@ -166,8 +170,7 @@ def _replay_block(
     initial: InitialEstimate,
     backend: str,
 ) -> Replay:
-    imu = [e for e in events if isinstance(e, ImuSample)]
-    frames = tuple(e for e in events if isinstance(e, LandmarkFrame))
+    imu, frames = _imu_and_frames(events)
     truths: list[tuple[int, GroundTruthPose, Array]] = []
     pose: GroundTruthPose | None = None
     for ev in events:
