@@ -14,6 +14,15 @@ The sections ``frames``, ``detections`` and ``ground_truth`` of the YAML configu
       time_offset: 0.0               # [s] added to the detection stamps (to the IMU clock)
       vision_id: class_id            # vision_msgs id: results[0].hypothesis.class_id, or id
       vision_position: bbox          # vision_msgs position: bbox.center, or hypothesis
+      tag_size: 0.16                 # [m] pixel-corner tags: a side, or {id|family|default: side}
+      camera:                        # intrinsics of pixel-corner tags (else the log's CameraInfo)
+        intrinsics: [fx, fy, cx, cy] # [px]
+        distortion_model: plumb_bob  # or none
+        distortion: [k1, k2, p1, p2, k3]
+      pixel_noise: 0.5               # [px] corner noise (the corners' covariance)
+      min_tag_side: 10.0             # [px] smaller tags are dropped
+      max_reprojection: 2.0          # [px] tags reprojecting worse are dropped
+      max_tilt: 75.0                 # [deg] tags tilted more from the line of sight are dropped
     ground_truth:
       body_frame: marker             # the frame whose pose the ground truth gives
       world_frame: world             # with body_frame: the /tf transforms used as truth
@@ -24,16 +33,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from lislam_cli.config.validate import section, vector
+from lislam_cli.config.validate import mapping, number, section, vector
+from lislam_cli.core.camera import PinholeCamera
 from lislam_cli.core.frames import StaticTransform, Transform, normalize_frame
 from lislam_cli.errors import ConfigError
 from lislam_cli.msgs.detections import VISION_IDS, VISION_POSITIONS, DetectionRules
+from lislam_cli.msgs.pixel_tags import CornerRules, TagSizes
 
 __all__ = [
     "DetectionConfig",
@@ -73,6 +84,8 @@ class DetectionConfig:
     time_offset: float = 0.0  # [s]
     vision_id: str = "class_id"
     vision_position: str = "bbox"
+    corners: CornerRules = field(default_factory=CornerRules)  # pixel-corner tags
+    camera: PinholeCamera | None = None  # their intrinsics (None: the log's CameraInfo)
 
     @property
     def time_offset_ns(self) -> int:
@@ -83,11 +96,38 @@ class DetectionConfig:
         return DetectionRules(self.vision_id, self.vision_position)
 
     def as_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "time_offset": self.time_offset,
             "vision_id": self.vision_id,
             "vision_position": self.vision_position,
         }
+        # the pixel-corner keys only where set: other runs' metadata stays as it was
+        c, default = self.corners, CornerRules()
+        if c.sizes.configured:
+            sizes: dict[str, float] = {str(k): v for k, v in c.sizes.by_id.items()}
+            sizes.update(c.sizes.by_family)
+            if c.sizes.default is not None:
+                sizes["default"] = c.sizes.default
+            out["tag_size"] = sizes
+        for name in ("pixel_noise", "min_side", "max_reprojection", "max_tilt"):
+            if getattr(c, name) != getattr(default, name):
+                out[_CORNER_KEYS[name]] = getattr(c, name)
+        if self.camera is not None:
+            cam = self.camera
+            out["camera"] = {
+                "intrinsics": [cam.fx, cam.fy, cam.cx, cam.cy],
+                "distortion_model": "plumb_bob",
+                "distortion": list(cam.distortion),
+            }
+        return out
+
+
+_CORNER_KEYS = {
+    "pixel_noise": "pixel_noise",
+    "min_side": "min_tag_side",
+    "max_reprojection": "max_reprojection",
+    "max_tilt": "max_tilt",
+}
 
 
 @dataclass(frozen=True)
@@ -136,9 +176,69 @@ def parse_frames(data: Mapping[str, Any]) -> FrameConfig:
     return FrameConfig(imu, transforms)
 
 
+def _tag_sizes(value: Any) -> TagSizes:
+    key = "detections.tag_size"
+    if value is None:
+        return TagSizes()
+    if not isinstance(value, Mapping):
+        return TagSizes(default=_positive(key, value))
+    by_id: dict[int, float] = {}
+    by_family: dict[str, float] = {}
+    default = None
+    for k, v in value.items():
+        side = _positive(f"{key}.{k}", v)
+        if isinstance(k, bool) or not isinstance(k, (int, str)) or k == "":
+            raise ConfigError(f"config key {key}: {k!r} is neither a tag id nor a family")
+        if k == "default":
+            default = side
+        elif isinstance(k, int):
+            by_id[k] = side
+        else:
+            by_family[k] = side
+    return TagSizes(by_id, by_family, default)
+
+
+def _positive(key: str, value: Any) -> float:
+    x = number(key, value)
+    if x <= 0.0:
+        raise ConfigError(f"config key {key} must be positive, got {value!r}")
+    return x
+
+
+def _camera(data: Any) -> PinholeCamera | None:
+    if data is None:
+        return None
+    key = "detections.camera"
+    cam = section(key, mapping(key, data), {"intrinsics", "distortion_model", "distortion"})
+    if "intrinsics" not in cam:
+        raise ConfigError(f"config key {key} needs intrinsics: [fx, fy, cx, cy]")
+    fx, fy, cx, cy = vector(f"{key}.intrinsics", cam["intrinsics"], 4)
+    model = cam.get("distortion_model", "plumb_bob" if cam.get("distortion") else "none")
+    raw_d = cam.get("distortion", [])
+    if not isinstance(raw_d, list) or len(raw_d) > 5:
+        raise ConfigError(f"config key {key}.distortion must be a list of up to 5 numbers")
+    d = vector(f"{key}.distortion", raw_d, len(raw_d))
+    try:
+        return PinholeCamera.of([fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0], str(model), d)
+    except ConfigError as err:
+        raise ConfigError(f"config key {key}: {err}") from err
+
+
+def _corner_rules(data: Mapping[str, Any]) -> CornerRules:
+    default = CornerRules()
+    values = {
+        name: _positive(f"detections.{key}", data.get(key, getattr(default, name)))
+        for name, key in _CORNER_KEYS.items()
+    }
+    if values["max_tilt"] >= 90.0:
+        raise ConfigError("config key detections.max_tilt must be below 90 degrees")
+    return CornerRules(_tag_sizes(data.get("tag_size")), **values)
+
+
 def parse_detections(data: Mapping[str, Any]) -> DetectionConfig:
     """The ``detections`` section."""
-    section("detections", data, {"time_offset", "vision_id", "vision_position"})
+    corner_keys = {"tag_size", "camera", *_CORNER_KEYS.values()}
+    section("detections", data, {"time_offset", "vision_id", "vision_position", *corner_keys})
     offset = data.get("time_offset", 0.0)
     if (
         isinstance(offset, bool)
@@ -155,7 +255,13 @@ def parse_detections(data: Mapping[str, Any]) -> DetectionConfig:
                 f"config key detections.{key} must be one of {', '.join(allowed)}, got {value!r}"
             )
         values[key] = str(value)
-    return DetectionConfig(float(offset), values["vision_id"], values["vision_position"])
+    return DetectionConfig(
+        float(offset),
+        values["vision_id"],
+        values["vision_position"],
+        _corner_rules(data),
+        _camera(data.get("camera")),
+    )
 
 
 def parse_ground_truth(data: Mapping[str, Any], base: Path | None = None) -> GroundTruthConfig:

@@ -75,6 +75,7 @@ class TopicConfig:
     ground_truth_velocity: str | None = None
     ground_truth_map: str | None = None
     tf_static: str | None = None
+    camera_info: str | None = None  # the intrinsics of pixel-corner detections
 
 
 #: ``backend``: the compiled core (numba) or the numpy reference; same results to 1e-12.

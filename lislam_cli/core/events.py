@@ -51,13 +51,16 @@ class ImuSample:
 class LandmarkFrame:
     """One landmark frame: ``ids[j]`` measured at ``positions[j]`` (y_i of eq. (3)).
 
-    ``positions`` has shape ``(m, 3)`` and is expressed in ``frame_id``.
+    ``positions`` has shape ``(m, 3)`` and is expressed in ``frame_id``;
+    ``covariances`` (``(m, 3, 3)`` [m^2], in the same frame) is each detection's
+    uncertainty where the input gives one (``None``: the run's constant noise model).
     """
 
     stamp_ns: int
     ids: IdArray
     positions: Array
     frame_id: str = ""
+    covariances: Array | None = None
 
 
 @dataclass(frozen=True)

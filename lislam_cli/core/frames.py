@@ -29,6 +29,7 @@ __all__ = [
     "Transform",
     "frame_to",
     "normalize_frame",
+    "rotate_covariances",
     "transforms_from_tf_msg",
 ]
 
@@ -151,12 +152,24 @@ def normalize_frame(name: str) -> str:
 
 def frame_to(frame: LandmarkFrame, transform: Transform, frame_id: str) -> LandmarkFrame:
     """The landmark frame expressed in ``frame_id`` (``transform`` maps its frame there)."""
+    cov = frame.covariances
     return LandmarkFrame(
         stamp_ns=frame.stamp_ns,
         ids=frame.ids,
         positions=transform.apply(frame.positions).reshape(-1, 3),
         frame_id=frame_id,
+        covariances=None if cov is None else rotate_covariances(transform.rotation, cov),
     )
+
+
+def rotate_covariances(R: Array, cov: Array) -> Array:
+    """``R C_j R^T`` for covariances ``(m, 3, 3)``: sums in index order (CPU-independent)."""
+    C = np.asarray(cov, dtype=np.float64).reshape(-1, 3, 3)
+    RC = R[None, :, 0, None] * C[:, None, 0, :] + R[None, :, 1, None] * C[:, None, 1, :]
+    RC = RC + R[None, :, 2, None] * C[:, None, 2, :]
+    out = RC[:, :, None, 0] * R[None, None, :, 0] + RC[:, :, None, 1] * R[None, None, :, 1]
+    out = out + RC[:, :, None, 2] * R[None, None, :, 2]
+    return np.asarray(0.5 * (out + out.transpose(0, 2, 1)), dtype=np.float64)
 
 
 def transforms_from_tf_msg(msg: Any) -> list[StaticTransform]:

@@ -59,11 +59,9 @@ DETECTION_TYPES: dict[str, str] = {
     typestore.DETECTION3D_ARRAY: "3D detections: id by detections.vision_id, 3D position",
 }
 
-#: Detection types with image coordinates only: listed, explained, never used.
+#: Detection types with image coordinates only: listed, explained, never used (the
+#: pixel-corner tags, ``msgs.pixel_tags.PIXEL_TYPES``, are used with a camera model).
 PIXEL_ONLY_TYPES: dict[str, str] = {
-    "apriltag_msgs/msg/ApriltagArrayStamped": "tag ids and pixel corners, no 3D pose",
-    "apriltag_msgs/msg/AprilTagDetectionArray": "tag ids, corners, homographies; no 3D pose",
-    "fiducial_msgs/msg/FiducialArray": "fiducial ids and pixel vertices, no 3D pose",
     "vision_msgs/msg/Detection2DArray": "2D image detections, no 3D position",
 }
 

@@ -30,6 +30,7 @@ from lislam_cli.msgs import conversions as messages
 from lislam_cli.msgs import detections
 from lislam_cli.msgs.conversions import format_stamp
 from lislam_cli.run.groundtruth import BodyPose, TruthAssembler, body_poses_from_msg
+from lislam_cli.run.pixels import PixelDetections
 from lislam_cli.run.topics import ResolvedTopics
 from lislam_cli.run.truth_batch import PoseBatcher
 
@@ -114,7 +115,13 @@ class Inputs:
     """Converts raw messages to events as they are read (frames, truth)."""
 
     def __init__(
-        self, config: RunConfig, topics: ResolvedTopics, tree: FrameTree, imu_frame: str, path: Path
+        self,
+        config: RunConfig,
+        topics: ResolvedTopics,
+        tree: FrameTree,
+        imu_frame: str,
+        path: Path,
+        pixels: PixelDetections | None = None,
     ) -> None:
         self.config = config
         self.topics = topics
@@ -123,6 +130,7 @@ class Inputs:
         self.path = path
         self.rules = config.detections.rules
         self.offset_ns = config.detections.time_offset_ns
+        self.pixels = pixels  # the converter of pixel-corner detections
         self._to_imu: dict[str, Transform] = {}
         self._assembler = TruthAssembler(topics.ground_truth_velocity is not None)
         self._body: str | None = None  # the ground truth's body frame, once seen
@@ -136,7 +144,11 @@ class Inputs:
             _check_bounds(sample.accel, MAX_ACCEL, "IMU linear acceleration", stamp)
             return [(stamp, _IMU, sample)]
         if role == "landmarks":
-            frame = self.landmark_frame(detections.frame_from_msg(raw.msgtype, raw.msg, self.rules))
+            if self.pixels is not None:
+                camera_frame = self.pixels.frame(raw.msgtype, raw.msg)
+            else:
+                camera_frame = detections.frame_from_msg(raw.msgtype, raw.msg, self.rules)
+            frame = self.landmark_frame(camera_frame)
             return [(frame.stamp_ns, _FRAME, frame)]
         stamp = _header_stamp(raw, self.path)
         out: list[tuple[int, int, object]] = [(stamp, _TRUTH, Copy(raw.msgtype, raw.msg))]
@@ -170,10 +182,16 @@ class Inputs:
                 f"{frame.ids[far].tolist()} beyond {MAX_LANDMARK_RANGE:g} m)"
             )
         frame = LandmarkFrame(
-            frame.stamp_ns + self.offset_ns, frame.ids, frame.positions, frame.frame_id
+            frame.stamp_ns + self.offset_ns,
+            frame.ids,
+            frame.positions,
+            frame.frame_id,
+            frame.covariances,
         )
         if frame.frame_id in ("", self.imu_frame):
-            return LandmarkFrame(frame.stamp_ns, frame.ids, frame.positions, self.imu_frame)
+            return LandmarkFrame(
+                frame.stamp_ns, frame.ids, frame.positions, self.imu_frame, frame.covariances
+            )
         to_imu = self._to_imu.get(frame.frame_id)
         if to_imu is None:
             if not self.imu_frame:

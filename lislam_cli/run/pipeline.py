@@ -71,6 +71,7 @@ from lislam_cli.run.chunks import ChunkRead, chunk_readable
 from lislam_cli.run.groundtruth import load_map_file
 from lislam_cli.run.handover import HandoverBlockEstimator
 from lislam_cli.run.inputs import Inputs, imu_frame_of, read_static_transforms
+from lislam_cli.run.pixels import pixel_detections
 from lislam_cli.run.prepass import PrepassDone, PrepassResult, PrepassRun, second_pass
 from lislam_cli.run.prepass import enabled as prepass_enabled
 from lislam_cli.run.read import BlockSink, Feed, ProgressCallback, Read
@@ -204,7 +205,8 @@ class _Stream:
         self.roles = roles = topics.roles()
         tree = read_static_transforms(reader, topics.tf_static, config)
         self.imu_frame = imu_frame_of(reader, topics.imu, config)
-        self.inputs = Inputs(config, topics, tree, self.imu_frame, input_path)
+        pixels = pixel_detections(reader, infos, config, topics.landmarks)
+        self.inputs = Inputs(config, topics, tree, self.imu_frame, input_path, pixels)
         self.total = sum(infos[t].count for t in roles)
         self.collector = Collector(
             int(config.reorder_window * 1e9), str(input_path), topics.imu, collecting.BLOCK_EVENTS
@@ -329,6 +331,9 @@ def run_log(
             mismatch = gravity_mismatch(input_path, config)
             if mismatch is not None:
                 warnings.append(mismatch)
+            dropped = None if inputs.pixels is None else inputs.pixels.summary()
+            if dropped is not None:
+                warnings.append(f"{input_path}: topic {topics.landmarks}: {dropped}")
             partial: dict[str, str] = {}
             if damage is not None:
                 warnings.append(f"{input_path}: {damage.describe()}; read up to the damage")

@@ -4,7 +4,8 @@ Roles and the types that fill them:
 
 * ``imu`` — ``sensor_msgs/Imu``;
 * ``landmarks`` — a detection type of ``msgs.detections.DETECTION_TYPES`` (a
-  ``LandmarkArray`` only on a topic not named like ground truth);
+  ``LandmarkArray`` only on a topic not named like ground truth), else pixel corners of
+  ``msgs.pixel_tags.PIXEL_TYPES`` (3D detections win when a log has both);
 * ``ground_truth_pose`` — ``PoseStamped`` or ``TransformStamped`` on any topic,
   ``nav_msgs/Odometry`` only on a topic named like ground truth (other odometry is an
   estimate: wheel odometry, VIO), ``tf2_msgs/TFMessage`` (``/tf``) only when
@@ -29,6 +30,7 @@ from lislam_cli.errors import LogError
 from lislam_cli.logs.types import TopicInfo
 from lislam_cli.msgs import typestore
 from lislam_cli.msgs.detections import DETECTION_TYPES, PIXEL_ONLY_TYPES
+from lislam_cli.msgs.pixel_tags import PIXEL_TYPES
 from lislam_cli.msgs.topics import POSE_TOPIC
 
 __all__ = [
@@ -209,12 +211,20 @@ def resolve(topics: Mapping[str, TopicInfo], config: RunConfig) -> Resolution:
         "imu", cfg.imu, (typestore.IMU,), _of(own, (typestore.IMU,)), topics, required=True
     )
 
-    det_types = tuple(DETECTION_TYPES)
+    det_types = (*DETECTION_TYPES, *PIXEL_TYPES)
     dets = [
         t
         for t in _of(own, det_types)
         if not (_type(own, t) == typestore.LANDMARK_ARRAY and is_truth_name(t))
     ]
+    pixels = [t for t in dets if _type(own, t) in PIXEL_TYPES]
+    if pixels and len(pixels) < len(dets) and cfg.landmarks is None:  # 3D detections win
+        for t in pixels:
+            unusable[t] = (
+                "pixel corners: used when the log has no 3D detection topic, or with "
+                "config topics.landmarks"
+            )
+        dets = [t for t in dets if t not in pixels]
     hint = ""
     if unusable:
         listed = "; ".join(

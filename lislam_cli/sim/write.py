@@ -26,9 +26,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from lislam_cli.core import so3
+from lislam_cli.core.camera import PinholeCamera
 from lislam_cli.core.events import GroundTruthPose, GroundTruthVelocity, ImuSample, LandmarkFrame
 from lislam_cli.core.frames import StaticTransform, Transform, frame_to
 from lislam_cli.errors import ConfigError
@@ -36,13 +38,24 @@ from lislam_cli.logs.formats import FORMATS, open_writer, ros_version
 from lislam_cli.msgs import conversions, translate
 from lislam_cli.msgs import typestore as schemas
 from lislam_cli.msgs.detections import DETECTION_KINDS, detection_msg
+from lislam_cli.msgs.pixel_tags import CAMERA_INFO, camera_info_msg, corners_msg
 from lislam_cli.observer.gains import ROS_GRAVITY
 from lislam_cli.sim.devset import DevSimulation
 from lislam_cli.sim.euroc import EUROC_DEFECTS, EurocSimulation
 from lislam_cli.sim.scenarios import FORWARD_CAMERA, Event, Figure8Scenario, Simulation
 from lislam_cli.version import __version__
 
-__all__ = ["SIM_TOPICS", "default_log_name", "static_transforms", "write_simulation"]
+__all__ = [
+    "CORNER_TOPICS",
+    "SIM_CAMERA",
+    "SIM_DETECTION_KINDS",
+    "SIM_TAG_SIZE",
+    "SIM_TOPICS",
+    "default_log_name",
+    "sim_camera",
+    "static_transforms",
+    "write_simulation",
+]
 
 SIM_TOPICS = {
     "imu": "/imu",
@@ -53,6 +66,15 @@ SIM_TOPICS = {
     "tf_static": "/tf_static",
 }
 CAMERA_FRAME = "camera"
+
+
+#: ``--detections corners``: the corners' and the camera info's topics.
+CORNER_TOPICS = ("/camera/tags", "/camera/camera_info")
+SIM_DETECTION_KINDS = {**DETECTION_KINDS, "corners": CORNER_TOPICS[0]}
+SIM_TAG_SIZE = 0.2  # [m] the side of the simulated tags (corners)
+#: The camera of corners without intrinsics: 1280 x 1024, 100 degrees across, plumb_bob.
+SIM_CAMERA = PinholeCamera(540.0, 540.0, 640.0, 512.0, (-0.05, 0.01, 0.0005, -0.0003, 0.0))
+SIM_RESOLUTION = (1280, 1024)
 
 
 def default_log_name(stem: str, fmt: str) -> Path:
@@ -76,6 +98,19 @@ def static_transforms(sim: AnySimulation) -> tuple[StaticTransform, ...]:
         camera = Transform.of(FORWARD_CAMERA, sim.scenario.camera_offset)
         return (StaticTransform(imu, CAMERA_FRAME, camera),)
     return ()
+
+
+def sim_camera(sim: AnySimulation) -> tuple[PinholeCamera, tuple[int, int]]:
+    """The camera model and resolution that ``--detections corners`` projects with: EuRoC's
+    intrinsics (no distortion: the simulation keeps none) when given, else ``SIM_CAMERA``."""
+    edges = static_transforms(sim)
+    frame = edges[0].child if edges else ""
+    if isinstance(sim, EurocSimulation):
+        model = sim.camera_model
+        if model.intrinsics is not None and model.resolution is not None:
+            fu, fv, cu, cv = model.intrinsics
+            return PinholeCamera(fu, fv, cu, cv, frame_id=frame), model.resolution
+    return dataclasses.replace(SIM_CAMERA, frame_id=frame), SIM_RESOLUTION
 
 
 def _events(sim: AnySimulation) -> Iterator[Event]:
@@ -140,21 +175,30 @@ def write_simulation(
     force: bool = False,
     fmt: str = "mcap",
     detections: str = "lislam",
+    pixel_noise: float = 0.3,
 ) -> int:
-    """Write every event of ``sim`` to ``path`` in ``fmt``; returns the number of conversions."""
+    """Write every event of ``sim`` to ``path`` in ``fmt``; returns the number of conversions.
+
+    ``detections="corners"``: each frame's tags (side ``SIM_TAG_SIZE``, facing the camera
+    with a tilt per id) as pixel corners with noise ``pixel_noise`` [px], and a
+    ``CameraInfo`` at each frame (``sim_camera``); tags outside the image are not seen."""
     if fmt not in FORMATS:
         raise ConfigError(f"unknown log format {fmt!r} (one of {', '.join(FORMATS)})")
-    if detections not in DETECTION_KINDS:
+    if detections not in SIM_DETECTION_KINDS:
         raise ConfigError(
-            f"unknown detection type {detections!r} (one of {', '.join(DETECTION_KINDS)})"
+            f"unknown detection type {detections!r} (one of {', '.join(SIM_DETECTION_KINDS)})"
         )
     version = ros_version(fmt)
     store = schemas.ros1_typestore() if version == 1 else schemas.typestore()
-    topic = DETECTION_KINDS[detections]
+    topic = SIM_DETECTION_KINDS[detections]
+    edges = static_transforms(sim)
+    corners = sim_camera(sim) if detections == "corners" else None
+    if detections == "corners" and not edges:
+        raise ConfigError("--detections corners needs a camera: figure8, euroc or a dev case")
+    rng = np.random.default_rng(0)  # the corners' pixel noise (deterministic)
     count = 0
     with open_writer(Path(path), fmt, force=force) as writer:
         m = sim.true_map
-        edges = static_transforms(sim)
         if edges:
             tf = translate.build(_tf_static(edges, m.stamp_ns), schemas.TF_MESSAGE, store)
             writer.write(SIM_TOPICS["tf_static"], schemas.TF_MESSAGE, tf, m.stamp_ns)
@@ -171,6 +215,17 @@ def write_simulation(
                 writer.write(
                     SIM_TOPICS["imu"], schemas.IMU, conversions.imu_to_msg(ev), ev.stamp_ns
                 )
+            elif isinstance(ev, LandmarkFrame) and corners is not None:
+                camera, resolution = corners
+                info = camera_info_msg(camera, resolution, ev.stamp_ns, version)
+                msg = translate.build(info, CAMERA_INFO, store)
+                writer.write(CORNER_TOPICS[1], CAMERA_INFO, msg, ev.stamp_ns)
+                typename, plain = corners_msg(
+                    ev, camera, SIM_TAG_SIZE, resolution, pixel_noise, rng, version
+                )
+                msg = translate.build(plain, typename, store)
+                writer.write(topic, typename, msg, ev.stamp_ns)
+                count += 1
             elif isinstance(ev, LandmarkFrame):
                 typename, plain = detection_msg(detections, ev, version)
                 msg = translate.build(plain, typename, store)

@@ -113,21 +113,18 @@ def test_real_jackal_odometry_is_not_ground_truth() -> None:
     assert "taken for an estimate" in insp.resolution.unusable["/jackal_velocity_controller/odom"]
 
 
-def test_real_apriltag_bag_has_no_3d_landmarks(tmp_path: Path) -> None:
+def test_real_apriltag_bag_has_pixel_landmarks_and_no_imu(tmp_path: Path) -> None:
     bag = need("bags", "apriltag_detections.bag")
     res = runner.invoke(app, ["inspect", str(bag)])
     assert res.exit_code == 0
     assert "/pg_16061245/tags  apriltag_msgs/msg/ApriltagArrayStamped" in res.output
     assert "3.44 Hz" in res.output
-    assert (
-        "/pg_16061245/tags: tag ids and pixel corners, no 3D pose: lislam needs 3D landmark "
-        "positions"
-    ) in res.output
+    insp = inspect_log(bag)
+    assert insp.resolution.choices["landmarks"].topic == "/pg_16061245/tags"
     res = runner.invoke(app, ["run", str(bag), "-o", str(tmp_path / "o.mcap")])
     assert res.exit_code == 3
     assert res.output.count("\n") == 1
-    assert "no landmark topic in the log (/pg_16061245/tags" in res.output
-    assert "pixel corners, no 3D pose" in res.output
+    assert "no IMU topic in the log" in res.output
     with open_log(bag) as log:  # every message decodes, with the bag's own definitions
         tags = [r.msg for r in log.messages(["/pg_16061245/tags"])]
     assert len(tags) == 269

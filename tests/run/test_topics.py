@@ -72,14 +72,25 @@ def test_configured_topics_are_checked(cfg: TopicConfig, needle: str) -> None:
 
 
 def test_missing_imu_and_landmarks_in_one_line() -> None:
-    t = topics(pg__tags="apriltag_msgs/msg/ApriltagArrayStamped")
+    t = topics(cam__boxes="vision_msgs/msg/Detection2DArray")
     with pytest.raises(LogError) as info:
         resolve_topics(t, RunConfig(), P)
     assert str(info.value) == (
-        "log.bag: no IMU topic in the log; no landmark topic in the log (/pg/tags "
-        "(apriltag_msgs/msg/ApriltagArrayStamped) has tag ids and pixel corners, no 3D pose)"
+        "log.bag: no IMU topic in the log; no landmark topic in the log (/cam/boxes "
+        "(vision_msgs/msg/Detection2DArray) has 2D image detections, no 3D position)"
     )
-    assert "/pg/tags" in resolve(t, RunConfig()).unusable
+    assert "/cam/boxes" in resolve(t, RunConfig()).unusable
+
+
+def test_pixel_corners_are_landmarks_unless_3d_detections_exist() -> None:
+    pixels = topics(pg__tags="apriltag_msgs/msg/ApriltagArrayStamped")
+    alone = resolve({**topics(imu=typestore.IMU), **pixels}, RunConfig())
+    assert alone.choices["landmarks"].topic == "/pg/tags"
+    both = resolve({**BASE, **pixels}, RunConfig())
+    assert both.choices["landmarks"].topic == "/tags"
+    assert "used when the log has no 3D detection topic" in both.unusable["/pg/tags"]
+    chosen = RunConfig(topics=TopicConfig(landmarks="/pg/tags"))
+    assert resolve_topics({**BASE, **pixels}, chosen, P).landmarks == "/pg/tags"
 
 
 def test_ground_truth_rules() -> None:
