@@ -22,9 +22,11 @@ a bad detection, a wrong camera model) or its plane is tilted more than ``max_ti
 degrees from the line of sight (``too oblique``: the corners then fix the range poorly).
 
 Each kept position carries the covariance of pixel noise ``sigma`` [px] propagated to
-first order (:func:`corner_covariance`): ``sigma d / f`` across the line of sight and
-``sigma d^2 / (f s)`` along it (the range comes from the apparent size ``f s / d``), for
-range ``d``, focal length ``f`` [px] and side ``s`` [m].
+first order (:func:`corner_covariance`): ``sigma d / (2 f)`` across the line of sight
+(the centre is fixed by four corners) and ``sigma d^2 / (f s)`` along it (the range comes
+from the apparent size ``f s / d``), for range ``d``, focal length ``f`` [px] and side
+``s`` [m]. ``tests/core/test_ippe.py`` checks both against the solver's errors under
+noise (RMS ratios about 1.0 and 1.07 for tags tilted up to about 30 degrees).
 """
 
 from __future__ import annotations
@@ -185,11 +187,11 @@ def camera_from_msg(msg: Any) -> PinholeCamera:
 
 
 def corner_covariance(positions: Array, focal: float, sizes: Array, sigma: float) -> Array:
-    """``(m, 3, 3)``: ``(sigma d / f)^2`` across the line of sight, ``(sigma d^2 / (f s))^2``
-    along it, for camera-frame positions ``(m, 3)``."""
+    """``(m, 3, 3)``: ``(sigma d / (2 f))^2`` across the line of sight and
+    ``(sigma d^2 / (f s))^2`` along it, for camera-frame positions ``(m, 3)``."""
     d = np.sqrt(positions[:, 0] ** 2 + positions[:, 1] ** 2 + positions[:, 2] ** 2)
     n = positions / d[:, None]
-    across = (sigma * d / focal) ** 2
+    across = (0.5 * sigma * d / focal) ** 2
     along = (sigma * d * d / (focal * sizes)) ** 2
     nn = n[:, :, None] * n[:, None, :]
     return np.asarray(across[:, None, None] * (np.eye(3) - nn) + along[:, None, None] * nn)

@@ -114,3 +114,33 @@ def test_ground_truth_map_file_is_relative_to_the_config(tmp_path: Path) -> None
         parse_ground_truth({"map_file": ""})
     with pytest.raises(ConfigError, match="world_frame must be a frame name"):
         parse_ground_truth({"world_frame": 3})
+
+
+def test_pixel_corner_keys() -> None:
+    d = parse_detections(
+        {
+            "tag_size": {"default": 0.16, "36h11": 0.2, 5: 0.05},
+            "camera": {"intrinsics": [600, 610, 640, 512], "distortion": [0.1, -0.01, 0, 0]},
+            "pixel_noise": 0.8,
+            "max_tilt": 60,
+        }
+    )
+    sizes = d.corners.sizes
+    assert (sizes.by_id, sizes.by_family, sizes.default) == ({5: 0.05}, {"36h11": 0.2}, 0.16)
+    assert (d.corners.pixel_noise, d.corners.max_tilt, d.corners.min_side) == (0.8, 60.0, 10.0)
+    assert d.camera is not None
+    assert (d.camera.fx, d.camera.fy, d.camera.distortion) == (600.0, 610.0, (0.1, -0.01, 0, 0, 0))
+    assert parse_detections(d.as_dict()) == d
+    assert parse_detections({"tag_size": 0.1}).corners.sizes.default == 0.1
+    # the old sections' metadata is unchanged: no pixel-corner key unless set
+    assert set(DetectionConfig().as_dict()) == {"time_offset", "vision_id", "vision_position"}
+    for bad, message in (
+        ({"tag_size": -0.1}, "tag_size must be positive"),
+        ({"tag_size": {"a": "b"}}, r"tag_size\.a must be a number"),
+        ({"camera": {"distortion": [0.1]}}, "needs intrinsics"),
+        ({"camera": {"intrinsics": [1, 1, 1, 1], "distortion_model": "fisheye"}}, "not supported"),
+        ({"max_tilt": 95}, "below 90 degrees"),
+        ({"min_tag_side": 0}, "min_tag_side must be positive"),
+    ):
+        with pytest.raises(ConfigError, match=message):
+            parse_detections(bad)
