@@ -23,6 +23,7 @@ The sections ``frames``, ``detections`` and ``ground_truth`` of the YAML configu
       min_tag_side: 10.0             # [px] smaller tags are dropped
       max_reprojection: 2.0          # [px] tags reprojecting worse are dropped
       max_tilt: 75.0                 # [deg] tags tilted more from the line of sight are dropped
+      noise: {sigma0: 0.01, d0: 5.0} # [m] detections without a covariance: sigma0 (1 + (d/d0)^2)
     ground_truth:
       body_frame: marker             # the frame whose pose the ground truth gives
       world_frame: world             # with body_frame: the /tf transforms used as truth
@@ -42,6 +43,7 @@ import numpy as np
 from lislam_cli.config.validate import mapping, number, section, vector
 from lislam_cli.core.camera import PinholeCamera
 from lislam_cli.core.frames import StaticTransform, Transform, normalize_frame
+from lislam_cli.core.noise import RangeNoise
 from lislam_cli.errors import ConfigError
 from lislam_cli.msgs.detections import VISION_IDS, VISION_POSITIONS, DetectionRules
 from lislam_cli.msgs.pixel_tags import CornerRules, TagSizes
@@ -86,6 +88,7 @@ class DetectionConfig:
     vision_position: str = "bbox"
     corners: CornerRules = field(default_factory=CornerRules)  # pixel-corner tags
     camera: PinholeCamera | None = None  # their intrinsics (None: the log's CameraInfo)
+    noise: RangeNoise | None = None  # covariances of detections without one (None: none)
 
     @property
     def time_offset_ns(self) -> int:
@@ -112,6 +115,8 @@ class DetectionConfig:
         for name in ("pixel_noise", "min_side", "max_reprojection", "max_tilt"):
             if getattr(c, name) != getattr(default, name):
                 out[_CORNER_KEYS[name]] = getattr(c, name)
+        if self.noise is not None:
+            out["noise"] = {"sigma0": self.noise.sigma0, "d0": self.noise.d0}
         if self.camera is not None:
             cam = self.camera
             out["camera"] = {
@@ -224,6 +229,17 @@ def _camera(data: Any) -> PinholeCamera | None:
         raise ConfigError(f"config key {key}: {err}") from err
 
 
+def _noise(data: Any) -> RangeNoise | None:
+    if data is None:
+        return None
+    key = "detections.noise"
+    raw = section(key, mapping(key, data), {"sigma0", "d0"})
+    if "sigma0" not in raw:
+        raise ConfigError(f"config key {key} needs sigma0 (the noise at zero range, metres)")
+    d0 = None if raw.get("d0") is None else _positive(f"{key}.d0", raw["d0"])
+    return RangeNoise(_positive(f"{key}.sigma0", raw["sigma0"]), d0)
+
+
 def _corner_rules(data: Mapping[str, Any]) -> CornerRules:
     default = CornerRules()
     values = {
@@ -237,7 +253,7 @@ def _corner_rules(data: Mapping[str, Any]) -> CornerRules:
 
 def parse_detections(data: Mapping[str, Any]) -> DetectionConfig:
     """The ``detections`` section."""
-    corner_keys = {"tag_size", "camera", *_CORNER_KEYS.values()}
+    corner_keys = {"tag_size", "camera", "noise", *_CORNER_KEYS.values()}
     section("detections", data, {"time_offset", "vision_id", "vision_position", *corner_keys})
     offset = data.get("time_offset", 0.0)
     if (
@@ -261,6 +277,7 @@ def parse_detections(data: Mapping[str, Any]) -> DetectionConfig:
         values["vision_position"],
         _corner_rules(data),
         _camera(data.get("camera")),
+        _noise(data.get("noise")),
     )
 
 

@@ -184,7 +184,9 @@ class _Reference:
         if self._state is None:
             return FrameResult(None, _EMPTY_IDS, np.zeros((0, 3)))
         state = self._at(frame.stamp_ns)
-        state, c = reference.correct(state, frame.ids, frame.positions, self.settings)
+        state, c = reference.correct(
+            state, frame.ids, frame.positions, self.settings, frame.covariances
+        )
         self._state = state
         z = np.zeros((len(frame.ids), 3))
         known = ~np.isin(frame.ids, c.new_ids)
@@ -342,7 +344,7 @@ class _Compiled:
             np.ascontiguousarray(block.gyro, dtype=np.float64).reshape(k, 3),
             np.ascontiguousarray(block.accel, dtype=np.float64).reshape(k, 3),
             block.query_stamps, f_stamps, applied, offsets, det_rows, det_new, det_y,
-            n_after, snap_off,
+            det.cov, det.has_cov, n_after, snap_off,
             self.R, self.v, self.x, self.b, self.p, self.P, self.acc, self.inp, self.clock,
             self.noise, self.g,
             out.imu_R, out.imu_v, out.imu_x, out.query_R, out.query_v, out.query_x,

@@ -241,11 +241,23 @@ def _h_rows(M: Array, rows: Ints, p: Array, dim: int, out: Array) -> None:
 
 
 @jit
+def _world_noise(R: Array, C: Array, out: Array) -> None:
+    """``out = R C R^T`` (3x3): the noise of ``R y`` for a body-frame covariance ``C``."""
+    for a in range(3):
+        for c in range(3):
+            s = 0.0
+            for k in range(3):
+                s += R[a, k] * (C[k, 0] * R[c, 0] + C[k, 1] * R[c, 1] + C[k, 2] * R[c, 2])
+            out[a, c] = s
+
+
+@jit
 def _update(
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, n: int, rows: Ints, y: Array,
-    sigma2: float, z: Array,
+    sigma2: float, cov: Array, full: Bools, z: Array,
 ) -> bool:  # fmt: skip
-    """The stacked update of ``filter._update``; ``z`` (3m) receives the innovation."""
+    """The stacked update of ``filter._update``; ``z`` (3m) receives the innovation.
+    Detection ``j`` has noise ``R cov[j] R^T`` where ``full[j]``, else ``sigma2 I``."""
     m = rows.shape[0]
     dim = ROBOT + 3 * n
     q = 3 * m
@@ -259,8 +271,16 @@ def _update(
     HPt = np.ascontiguousarray(HP[:, :].T)  # P H^T (dim x q): P symmetric
     S = np.empty((q, q))
     _h_rows(HPt, rows, p, q, S)  # H (P H^T)
-    for a in range(q):
-        S[a, a] += sigma2
+    N = np.zeros((m, 3, 3))  # the world-frame noise blocks of the full detections
+    for j in range(m):
+        if full[j]:
+            _world_noise(R, cov[j], N[j])
+            for a in range(3):
+                for c in range(3):
+                    S[3 * j + a, 3 * j + c] += N[j, a, c]
+        else:
+            for a in range(3):
+                S[3 * j + a, 3 * j + a] += sigma2
     X = HP.copy()  # S^-1 H P = K^T
     if not _cholesky_solve(S, X):
         return False
@@ -281,8 +301,16 @@ def _update(
     At = np.ascontiguousarray(A.T)
     _h_rows(At, rows, p, dim, AHt)
     for c in range(q):
-        for a in range(dim):
-            AHt[c, a] -= sigma2 * X[c, a]
+        j = c // 3
+        if full[j]:
+            r, o = c - 3 * j, 3 * j
+            for a in range(dim):
+                AHt[c, a] -= (
+                    N[j, r, 0] * X[o, a] + N[j, r, 1] * X[o + 1, a] + N[j, r, 2] * X[o + 2, a]
+                )
+        else:
+            for a in range(dim):
+                AHt[c, a] -= sigma2 * X[c, a]
     for c in range(q):
         for a in range(dim):
             w = AHt[c, a]
@@ -338,8 +366,12 @@ def _update(
 
 
 @jit
-def _augment(R: Array, x: Array, p: Array, P: Array, n: int, y: Array, sigma2: float) -> None:
-    """``filter._augment`` of one landmark measured at ``y`` as row ``n`` of ``p``."""
+def _augment(
+    R: Array, x: Array, p: Array, P: Array, n: int, y: Array, sigma2: float, cov: Array,
+    full: bool,
+) -> None:  # fmt: skip
+    """``filter._augment`` of one landmark measured at ``y`` as row ``n`` of ``p`` (noise
+    ``R cov R^T`` when ``full``, else ``sigma2 I``)."""
     dim = ROBOT + 3 * n
     for a in range(3):
         p[n, a] = x[a] + R[a, 0] * y[0] + R[a, 1] * y[1] + R[a, 2] * y[2]
@@ -359,6 +391,13 @@ def _augment(R: Array, x: Array, p: Array, P: Array, n: int, y: Array, sigma2: f
         for c in range(3):
             blk[a, c] = FPt[6 + a, c]
     _hat_mul_left(q, FPt[0:3], 3, blk, -1.0)  # F (F P)^T
+    if full:
+        N = np.empty((3, 3))
+        _world_noise(R, cov, N)
+        for a in range(3):
+            for c in range(3):
+                P[dim + a, dim + c] = 0.5 * (blk[a, c] + blk[c, a]) + N[a, c]
+        return
     for a in range(3):
         for c in range(3):
             P[dim + a, dim + c] = 0.5 * (blk[a, c] + blk[c, a]) + (sigma2 if a == c else 0.0)
@@ -367,9 +406,10 @@ def _augment(R: Array, x: Array, p: Array, P: Array, n: int, y: Array, sigma2: f
 @jit
 def correct_frame(
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, acc: Array, n: int,
-    rows: Ints, y: Array, new: Bools, noise: Array, z_out: Array,
+    rows: Ints, y: Array, new: Bools, cov: Array, full: Bools, noise: Array, z_out: Array,
 ) -> int:  # fmt: skip
-    """One frame: ``rows[j]`` the row of ``p`` measured at ``y[j]``, ``new[j]`` the
+    """One frame: ``rows[j]`` the row of ``p`` measured at ``y[j]`` (covariance ``cov[j]``
+    where ``full[j]``, else the constant noise), ``new[j]`` the
     landmarks first seen (rows ``n, n+1, ..`` in order; ``p`` and ``P`` have room).
     ``z_out`` (m, 3) receives the innovations (zero for new ones). Returns the number
     of landmarks after the frame, or -1 when ``S`` is not positive definite."""
@@ -383,14 +423,18 @@ def correct_frame(
     if known > 0:
         k_rows = np.empty(known, dtype=np.int64)
         k_y = np.empty((known, 3))
+        k_cov = np.empty((known, 3, 3))
+        k_full = np.empty(known, dtype=np.bool_)
         c = 0
         for j in range(m):
             if not new[j]:
                 k_rows[c] = rows[j]
                 k_y[c] = y[j]
+                k_cov[c] = cov[j]
+                k_full[c] = full[j]
                 c += 1
         z = np.empty(3 * known)
-        if not _update(R, v, x, b, p, P, n, k_rows, k_y, noise[4], z):
+        if not _update(R, v, x, b, p, P, n, k_rows, k_y, noise[4], k_cov, k_full, z):
             return -1
         c = 0
         for j in range(m):
@@ -399,7 +443,7 @@ def correct_frame(
                 c += 1
     for j in range(m):
         if new[j]:
-            _augment(R, x, p, P, n, y[j], noise[4])
+            _augment(R, x, p, P, n, y[j], noise[4], cov[j], full[j])
             n += 1
     return n
 
@@ -411,7 +455,8 @@ _IMU, _QUERY = 1, 2
 def block_loop(
     kinds: NDArray[np.int8], index: Ints, imu_stamps: Ints, gyro: Array, accel: Array,
     query_stamps: Ints, frame_stamps: Ints, applied: Bools, offsets: Ints, det_rows: Ints,
-    det_new: Bools, det_y: Array, n_after: Ints, snap_off: Ints,
+    det_new: Bools, det_y: Array, det_cov: Array, det_full: Bools, n_after: Ints,
+    snap_off: Ints,
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, acc: Array, inp: Array,
     clock: Ints, noise: Array, g: Array,
     imu_R: Array, imu_v: Array, imu_x: Array, query_R: Array, query_v: Array, query_x: Array,
@@ -474,7 +519,8 @@ def block_loop(
                 clock[0] = t
             lo, hi = offsets[j], offsets[j + 1]
             n = correct_frame(R, v, x, b, p, P, acc, clock[4], det_rows[lo:hi], det_y[lo:hi],
-                              det_new[lo:hi], noise, z_out[lo:hi])  # fmt: skip
+                              det_new[lo:hi], det_cov[lo:hi], det_full[lo:hi], noise,
+                              z_out[lo:hi])  # fmt: skip
             if n < 0:
                 fail[0] = e
                 return 2
@@ -515,7 +561,8 @@ if HAVE_NUMBA:  # pragma: no cover - depends on the environment
     refresh(
         (
             _hat_mul_left, _bias_input, _transition, _add_process_noise, propagate_step, flush,
-            _cholesky_solve, _h_rows, _update, _augment, correct_frame, _finite, block_loop,
+            _cholesky_solve, _h_rows, _world_noise, _update, _augment, correct_frame, _finite,
+            block_loop,
         ),
         SOURCES,
     )  # fmt: skip

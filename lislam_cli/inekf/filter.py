@@ -56,6 +56,7 @@ __all__ = [
     "InitialStd",
     "correct",
     "initial_state",
+    "measurement_noise",
     "process_noise",
     "propagate",
     "transition",
@@ -297,15 +298,34 @@ def _observation(state: InekfState, rows: list[int], y: Array) -> tuple[Array, A
     return z, H
 
 
-def _update(state: InekfState, rows: list[int], y: Array, sigma: float) -> InekfState:
+def measurement_noise(R: Array, cov: Array) -> Array:
+    """The noise of ``R y`` for ``m`` detections with body-frame covariances ``cov``
+    (m, 3, 3): block-diagonal ``R C_j R^T`` (without covariances: ``sigma^2 I``)."""
+    m = len(cov)
+    N = np.zeros((3 * m, 3 * m))
+    for j in range(m):
+        N[3 * j : 3 * j + 3, 3 * j : 3 * j + 3] = R @ cov[j] @ R.T
+    return N
+
+
+def _update(
+    state: InekfState, rows: list[int], y: Array, sigma: float, cov: Array | None = None
+) -> InekfState:
     """Kalman update of the stacked frame (Joseph form), retraction, change of basis."""
     z, H = _observation(state, rows, y)
     P = state.P
-    S = H @ P @ H.T + sigma**2 * np.eye(len(z))
-    K = np.linalg.solve(S, H @ P).T  # P H^T S^-1 (S, P symmetric)
+    if cov is None:  # the constant noise sigma^2 I
+        S = H @ P @ H.T + sigma**2 * np.eye(len(z))
+        K = np.linalg.solve(S, H @ P).T  # P H^T S^-1 (S, P symmetric)
+        A = np.eye(P.shape[0]) - K @ H
+        P_new = A @ P @ A.T + sigma**2 * (K @ K.T)
+    else:  # the detections' own noise
+        N = measurement_noise(state.R, cov)
+        S = H @ P @ H.T + N
+        K = np.linalg.solve(S, H @ P).T
+        A = np.eye(P.shape[0]) - K @ H
+        P_new = A @ P @ A.T + K @ N @ K.T
     delta = K @ z
-    A = np.eye(P.shape[0]) - K @ H
-    P_new = A @ P @ A.T + sigma**2 * (K @ K.T)
     # retraction X^ <- exp(delta_xi) X^, with delta_xi_p = delta_e + p^ x delta_R
     dR = delta[0:3]
     Q, J = so3.exp(dR), so3.gamma1(dR)
@@ -330,10 +350,12 @@ def _update(state: InekfState, rows: list[int], y: Array, sigma: float) -> Inekf
     )
 
 
-def _augment(state: InekfState, ids: IdArray, y: Array, sigma: float) -> InekfState:
+def _augment(
+    state: InekfState, ids: IdArray, y: Array, sigma: float, cov: Array | None = None
+) -> InekfState:
     """Add landmarks at ``p^ = x^ + R^ y``: ``e_new = F e - R^ n`` with
     ``F = [-p^ x, 0, I, 0, 0, 0..]``, so ``P_new,: = F P`` and ``P_new,new = F P F^T +
-    sigma^2 I``."""
+    sigma^2 I`` (``+ R^ C_j R^^T`` per landmark with covariances)."""
     P = state.P
     dim, k = P.shape[0], len(ids)
     p_new = state.x + y @ state.R.T
@@ -346,7 +368,10 @@ def _augment(state: InekfState, ids: IdArray, y: Array, sigma: float) -> InekfSt
     out[:dim, :dim] = P
     out[dim:, :dim] = FP
     out[:dim, dim:] = FP.T
-    out[dim:, dim:] = _symmetric(FP @ F.T) + sigma**2 * np.eye(3 * k)
+    if cov is None:
+        out[dim:, dim:] = _symmetric(FP @ F.T) + sigma**2 * np.eye(3 * k)
+    else:
+        out[dim:, dim:] = _symmetric(FP @ F.T) + measurement_noise(state.R, cov)
     return replace(
         state,
         ids=np.concatenate([state.ids, ids.astype(np.int64)]),
@@ -356,9 +381,14 @@ def _augment(state: InekfState, ids: IdArray, y: Array, sigma: float) -> InekfSt
 
 
 def correct(
-    state: InekfState, ids: IdArray, positions: Array, settings: InekfSettings
+    state: InekfState,
+    ids: IdArray,
+    positions: Array,
+    settings: InekfSettings,
+    covariances: Array | None = None,
 ) -> tuple[InekfState, InekfCorrection]:
-    """One landmark frame (``positions[j]`` of ``ids[j]`` in the body frame): the
+    """One landmark frame (``positions[j]`` of ``ids[j]`` in the body frame, with
+    body-frame ``covariances`` (m, 3, 3) or the constant ``settings.landmark``): the
     stacked update with the known landmarks, then the new ones added."""
     ids = np.asarray(ids, dtype=np.int64).reshape(-1)
     m = len(ids)
@@ -371,7 +401,9 @@ def correct(
     innovations = np.zeros((len(old), 3))
     if old:
         innovations = (y[old] @ state.R.T) - (state.p[rows] - state.x)
-        state = _update(state, rows, y[old], settings.landmark)
+        c_old = None if covariances is None else covariances[old]
+        state = _update(state, rows, y[old], settings.landmark, c_old)
     if fresh:
-        state = _augment(state, ids[fresh], y[fresh], settings.landmark)
+        c_new = None if covariances is None else covariances[fresh]
+        state = _augment(state, ids[fresh], y[fresh], settings.landmark, c_new)
     return state, InekfCorrection(state.stamp_ns, ids[old], innovations, ids[fresh])

@@ -15,6 +15,10 @@ AprilTagDetectionArray`` (ROS 2)
 ``vision_msgs/msg/Detection3DArray``                see :class:`DetectionRules`
 =================================================== =======================================
 
+Covariances: the position block of the pose covariance (AprilTag types; ``vision_msgs``
+with ``vision_position: hypothesis``) when every detection of the message has a usable one
+(all zero is ROS's "unknown"); else none, and the run's noise model applies.
+
 apriltag_ros reports a tag *bundle* as one detection with the ids of all its member tags
 and the pose of the bundle's origin: it is one landmark, with the id of its first member
 (``id[0]``); a standalone tag has exactly one id. A detection whose own pose header names
@@ -180,6 +184,34 @@ def _vision(msg: Any, rules: DetectionRules, stamp_ns: int) -> list[tuple[int, A
     return out
 
 
+def _position_block(covariance: Any) -> Array | None:
+    """The position block of a ``PoseWithCovariance``'s row-major 6x6 covariance, or
+    ``None`` when it says nothing (all zero: ROS's "unknown"; non-finite; a diagonal entry
+    not positive)."""
+    c = np.asarray(covariance, dtype=np.float64).reshape(-1)
+    if c.shape != (36,):
+        return None
+    block = c.reshape(6, 6)[:3, :3]
+    if not np.all(np.isfinite(block)) or not np.all(np.diag(block) > 0.0):
+        return None
+    return np.asarray(0.5 * (block + block.T))
+
+
+def _message_covariances(msgtype: str, msg: Any, rules: DetectionRules) -> Array | None:
+    """The position covariances ``(m, 3, 3)`` of a detection message, when every detection
+    carries one (AprilTag poses, and ``vision_msgs`` hypotheses with
+    ``vision_position: hypothesis``); else ``None``."""
+    if msgtype in (typestore.APRILTAG_ROS_ARRAY, typestore.ISAAC_APRILTAG_ARRAY):
+        blocks = [_position_block(d.pose.pose.covariance) for d in msg.detections]
+    elif msgtype == typestore.DETECTION3D_ARRAY and rules.vision_position == "hypothesis":
+        blocks = [_position_block(d.results[0].pose.covariance) for d in msg.detections]
+    else:
+        return None
+    if not blocks or any(b is None for b in blocks):
+        return None
+    return np.array(blocks, dtype=np.float64).reshape(-1, 3, 3)
+
+
 _READERS: dict[str, Callable[[Any, DetectionRules, int], list[tuple[int, Any]]]] = {
     typestore.LANDMARK_ARRAY: _lislam,
     typestore.FIDUCIAL_TRANSFORM_ARRAY: _fiducial,
@@ -195,11 +227,13 @@ def frame_from_msg(msgtype: str, msg: Any, rules: DetectionRules | None = None) 
     LogError (without file and topic: the caller adds them) for an unknown type, a bad
     id, a non-finite position or an id seen twice in one message.
     """
-    reader = _READERS.get(typestore.normalize_msgtype(msgtype))
+    name = typestore.normalize_msgtype(msgtype)
+    reader = _READERS.get(name)
     if reader is None:
         raise LogError(f"{msgtype} is not a landmark detection type lislam reads")
     stamp_ns = stamp_to_ns(msg.header.stamp)
-    items = reader(msg, rules or DetectionRules(), stamp_ns)
+    rules = rules or DetectionRules()
+    items = reader(msg, rules, stamp_ns)
     ids = np.array([i for i, _ in items], dtype=np.int64)
     positions = np.array([p for _, p in items], dtype=np.float64).reshape(-1, 3)
     at = format_stamp(stamp_ns)
@@ -209,7 +243,8 @@ def frame_from_msg(msgtype: str, msg: Any, rules: DetectionRules | None = None) 
     unique, counts = np.unique(ids, return_counts=True)
     if np.any(counts > 1):
         raise LogError(f"at {at}: landmark id {int(unique[counts > 1][0])} appears twice")
-    return LandmarkFrame(stamp_ns, ids, positions, normalize_frame(msg.header.frame_id))
+    cov = _message_covariances(name, msg, rules)
+    return LandmarkFrame(stamp_ns, ids, positions, normalize_frame(msg.header.frame_id), cov)
 
 
 # -- writing (the simulator) --------------------------------------------------------------

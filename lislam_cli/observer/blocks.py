@@ -486,6 +486,8 @@ class DetectionRows:
     rows: IdArray  # (total,) map row of every detection
     new: NDArray[np.bool_]  # (total,) first sight of that landmark
     y: Array  # (total, 3) the measurements
+    cov: Array  # (total, 3, 3) their covariances where the frame has them (else zero)
+    has_cov: NDArray[np.bool_]  # (total,) the frame gave a covariance (else: constant noise)
 
 
 def detection_rows(
@@ -501,6 +503,8 @@ def detection_rows(
     rows_l: list[IdArray] = []
     new_l: list[NDArray[np.bool_]] = []
     y_l: list[Array] = []
+    cov_l: list[Array] = []
+    has_l: list[NDArray[np.bool_]] = []
     for kind, j in zip(block.kinds.tolist(), block.index.tolist(), strict=True):
         if kind == IMU:
             started = True
@@ -523,6 +527,10 @@ def detection_rows(
                 rows_l.append(frame_rows)
                 new_l.append(new)
                 y_l.append(np.asarray(frame.positions, dtype=np.float64).reshape(m, 3))
+                given = frame.covariances is not None
+                cov = frame.covariances if given else np.zeros((m, 3, 3))
+                cov_l.append(np.asarray(cov, dtype=np.float64).reshape(m, 3, 3))
+                has_l.append(np.full(m, given, dtype=np.bool_))
                 offsets[j + 1] = m
             n_after[j] = len(ids)
     cat = np.concatenate
@@ -533,4 +541,6 @@ def detection_rows(
         cat(rows_l) if rows_l else np.zeros(0, dtype=np.int64),
         cat(new_l) if new_l else np.zeros(0, dtype=np.bool_),
         cat(y_l) if y_l else np.zeros((0, 3)),
+        cat(cov_l) if cov_l else np.zeros((0, 3, 3)),
+        cat(has_l) if has_l else np.zeros(0, dtype=np.bool_),
     )

@@ -43,6 +43,7 @@ from lislam_cli.core.events import (
     LandmarkMap,
 )
 from lislam_cli.core.frames import StaticTransform, Transform, frame_to
+from lislam_cli.core.noise import range_sigma
 from lislam_cli.errors import ConfigError
 from lislam_cli.observer.gains import ROS_GRAVITY
 from lislam_cli.sim.scenarios import DEFAULT_START_NS, FORWARD_CAMERA
@@ -399,9 +400,7 @@ class DevSimulation:
             if any(a <= t <= b for a, b in sc.blackouts):
                 seen[:] = False
             d = dist[seen]
-            sigma = sc.landmark_noise * (
-                np.ones_like(d) if sc.noise_range is None else 1.0 + (d / sc.noise_range) ** 2
-            )
+            sigma = range_sigma(sc.landmark_noise, sc.noise_range, d)
             noise = rng.standard_normal((len(d), 3)) * sigma[:, None]
             yield LandmarkFrame(stamp, self.true_map.ids[seen], c[seen] + noise, SENSOR_FRAME)
 

@@ -8,7 +8,8 @@ transform ``T``. Factors (all C++):
 * ``CombinedImuFactor`` between consecutive keyframes (biases with random walk); over each
   IMU interval the mean of its two samples (:func:`midpoints`), split at keyframe stamps;
 * a detection ``y`` (IMU frame) of landmark ``j`` at keyframe ``k``: ``BearingRangeFactor3D``
-  with sigmas ``(s/r, s/r, s)`` (isotropic ``s`` to first order); with the rotation
+  with sigmas ``(s/r, s/r, s)`` (isotropic ``s`` to first order), or — a detection with a
+  covariance ``C`` — the full ``J C J^T`` of its bearing and range; with the rotation
   estimated, a ``ProjectionFactorPPP`` (pose, transform, point; normalised coordinates in a
   frame ``R_0`` whose z axis is the mean detection direction) and a ``RangeFactor3D``; each
   with the configured robust kernel;
@@ -62,6 +63,8 @@ class Keyframes:
     det_ids: Ints
     det_y: Array
     det_time: Ints  # (D',) the detection's original frame stamp
+    det_cov: Array | None = None  # (D', 3, 3) IMU frame, where ``det_has_cov``
+    det_has_cov: NDArray[np.bool_] | None = None  # (D',)
 
 
 def keyframes(data: SmootherInput, offset_ns: int, margin_ns: int = 0) -> Keyframes:
@@ -80,6 +83,8 @@ def keyframes(data: SmootherInput, offset_ns: int, margin_ns: int = 0) -> Keyfra
         det_ids=data.det_ids[det_keep],
         det_y=data.det_y[det_keep],
         det_time=data.frame_stamps[data.det_frame][det_keep],
+        det_cov=None if data.det_cov is None else data.det_cov[det_keep],
+        det_has_cov=None if data.det_has_cov is None else data.det_has_cov[det_keep],
     )
 
 
@@ -151,8 +156,13 @@ class Graph:
     R0: Array | None  # the projection frame when the rotation is estimated
 
 
-def _robust(settings: SmootherSettings, sigmas: Array) -> Any:
-    base = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+def _robust(settings: SmootherSettings, sigmas: Array, cov: Array | None = None) -> Any:
+    """The noise model of ``sigmas`` (diagonal) or of a full covariance, robustified."""
+    base: Any = (
+        gtsam.noiseModel.Diagonal.Sigmas(sigmas)
+        if cov is None
+        else gtsam.noiseModel.Gaussian.Covariance(cov)
+    )
     if settings.robust == "none":
         return base
     k = settings.robust_width
@@ -162,6 +172,19 @@ def _robust(settings: SmootherSettings, sigmas: Array) -> Any:
         else gtsam.noiseModel.mEstimator.Huber.Create(k)
     )
     return gtsam.noiseModel.Robust.Create(kernel, base)
+
+
+_SIGMA3 = np.ones(3)  # placeholder sigmas where a full covariance is given
+
+
+def _bearing_range_cov(y: Array, C: Array) -> Array:
+    """The covariance of ``BearingRangeFactor3D``'s error (bearing in ``Unit3``'s tangent
+    basis, range) for a detection ``y`` with covariance ``C``: ``J C J^T`` with
+    ``J = [B^T / r; u^T]``."""
+    r = float(np.linalg.norm(y))
+    basis = np.asarray(gtsam.Unit3(y).basis())  # (3, 2)
+    J = np.vstack([basis.T / r, (y / r)[None, :]])
+    return np.asarray(J @ C @ J.T)
 
 
 def _mean_frame(y: Array) -> Array | None:
@@ -229,9 +252,15 @@ def build_graph(
     R0 = None if rotation is None else _mean_frame(keys.det_y)
     s = settings.landmark_noise
     r = np.linalg.norm(keys.det_y, axis=1)
+    has = keys.det_has_cov if keys.det_has_cov is not None else np.zeros(len(r), np.bool_)
     if R0 is None or rotation is None:
-        for key, i, y, rj in zip(keys.det_key, keys.det_ids, keys.det_y, r, strict=True):
-            noise = _robust(settings, np.array([s / rj, s / rj, s]))
+        for n, (key, i, y, rj) in enumerate(
+            zip(keys.det_key, keys.det_ids, keys.det_y, r, strict=True)
+        ):
+            if has[n] and keys.det_cov is not None:
+                noise = _robust(settings, _SIGMA3, _bearing_range_cov(y, keys.det_cov[n]))
+            else:
+                noise = _robust(settings, np.array([s / rj, s / rj, s]))
             graph.add(
                 gtsam.BearingRangeFactor3D(
                     X(int(key)), L(row[int(i)]), gtsam.Unit3(y), float(rj), noise
@@ -247,10 +276,15 @@ def build_graph(
         range_noise = _robust(settings, np.array([s]))
         for n in range(len(r)):
             key, j = X(int(keys.det_key[n])), L(row[int(keys.det_ids[n])])
-            graph.add(
-                ProjectionFactorPPPCal3_S2(uv[n], _robust(settings, sig[n]), key, T(0), j, cal)
-            )
-            graph.add(gtsam.RangeFactor3D(key, j, float(r[n]), range_noise))
+            uv_noise, r_noise = _robust(settings, sig[n]), range_noise
+            if has[n] and keys.det_cov is not None:
+                C = keys.det_cov[n]
+                Juv = np.array([[1.0, 0.0, -uv[n, 0]], [0.0, 1.0, -uv[n, 1]]]) @ R0.T / ym[n, 2]
+                uv_noise = _robust(settings, sig[n], Juv @ C @ Juv.T)
+                u = keys.det_y[n] / r[n]
+                r_noise = _robust(settings, np.array([float(np.sqrt(u @ C @ u))]))
+            graph.add(ProjectionFactorPPPCal3_S2(uv[n], uv_noise, key, T(0), j, cal))
+            graph.add(gtsam.RangeFactor3D(key, j, float(r[n]), r_noise))
         values.insert(T(0), gtsam.Pose3(gtsam.Rot3(rotation @ R0), np.zeros(3)))
         rot = settings.rotation_prior
         graph.add(

@@ -41,6 +41,8 @@ class SmootherInput:
     gyro_bias: Array  # (3,) the observer's final bias estimates
     accel_bias: Array  # (3,)
     gravity: Array  # (3,) world frame
+    det_cov: Array | None = None  # (D, 3, 3) IMU frame, where ``det_has_cov`` (None: none)
+    det_has_cov: NDArray[np.bool_] | None = None  # (D,) the detection has a covariance
 
 
 @dataclass
@@ -83,7 +85,18 @@ class Recording:
         def cat(k: int, shape: tuple[int, ...]) -> Array:
             return np.concatenate([p[k] for p in parts]) if parts else np.zeros(shape)
 
+        cov, has = None, None
+        if any(f.covariances is not None for f in frames):
+            cov = np.concatenate(
+                [
+                    np.zeros((len(f.ids), 3, 3)) if f.covariances is None else f.covariances
+                    for f in frames
+                ]
+            ).reshape(-1, 3, 3)
+            has = np.repeat([f.covariances is not None for f in frames], sizes).astype(np.bool_)
         return SmootherInput(
+            det_cov=cov,
+            det_has_cov=has,
             imu_stamps=stamps.astype(np.int64),
             gyro=values[:, :3].copy(),
             accel=values[:, 3:].copy(),

@@ -127,3 +127,16 @@ def test_frame_to() -> None:
     assert np.allclose(g.positions, [[0, 1, 1], [-1, 0, 1]])
     empty = LandmarkFrame(5, np.zeros(0, dtype=np.int64), np.zeros((0, 3)), "cam")
     assert frame_to(empty, t, "imu").positions.shape == (0, 3)
+
+
+def test_frame_to_rotates_covariances() -> None:
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(4, 3, 3))
+    cov = np.einsum("mij,mkj->mik", A, A)
+    R = so3.exp(np.array([0.4, -1.1, 0.7]))
+    frame = LandmarkFrame(1, np.arange(4), rng.normal(size=(4, 3)), "cam", cov)
+    moved = frame_to(frame, Transform(R, np.array([1.0, 2.0, 3.0])), "imu")
+    assert moved.covariances is not None
+    np.testing.assert_allclose(moved.covariances, R @ cov @ R.T, atol=1e-14)
+    plain = LandmarkFrame(1, np.arange(4), frame.positions, "cam")
+    assert frame_to(plain, Transform(R, np.zeros(3)), "imu").covariances is None

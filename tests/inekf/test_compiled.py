@@ -54,13 +54,31 @@ def _assert_same(a: BlockResult, b: BlockResult) -> None:
         _close(ca.innovations, cb.innovations)
 
 
-@pytest.mark.parametrize("size", [300, 100_000])
-def test_compiled_equals_reference(size: int) -> None:
+def _with_covariances(events: list[Event]) -> list[Event]:
+    """Every other frame with random anisotropic covariances (range-squared along one
+    axis); the others keep the constant noise: both kinds in one block."""
+    rng = np.random.default_rng(11)
+    out: list[Event] = []
+    k = 0
+    for ev in events:
+        if isinstance(ev, LandmarkFrame) and len(ev.ids) and k % 2 == 0:
+            A = rng.normal(size=(len(ev.ids), 3, 3)) * 0.01
+            cov = np.einsum("mij,mkj->mik", A, A) + 1e-6 * np.eye(3)
+            out.append(LandmarkFrame(ev.stamp_ns, ev.ids, ev.positions, ev.frame_id, cov))
+        else:
+            out.append(ev)
+        k += isinstance(ev, LandmarkFrame)
+    return out
+
+
+@pytest.mark.parametrize(("size", "covariances"), [(300, False), (100_000, False), (300, True)])
+def test_compiled_equals_reference(size: int, covariances: bool) -> None:
     initial = InitialEstimate(velocity=(0.2, -0.1, 0.0), gyro_bias=(0.001, 0.0, 0.0))
     ref = InekfBlockEstimator(SETTINGS, initial, "numpy")
     fast = InekfBlockEstimator(SETTINGS, initial, "numba")
     assert not fast.started
-    for block in blocks_of(_random_log(), size):
+    log = _with_covariances(_random_log()) if covariances else _random_log()
+    for block in blocks_of(log, size):
         _assert_same(fast.run(block), ref.run(block))
         if ref.started:
             a, b = fast.state(), ref.state()

@@ -149,3 +149,27 @@ def test_duplicate_ids_and_backwards_stamps_are_errors() -> None:
         reference.correct(s, np.array([1, 1]), np.ones((2, 3)), SETTINGS)
     with pytest.raises(ObserverError, match="backwards"):
         reference.propagate(s, np.zeros(3), -G, 5, SETTINGS)
+
+
+def test_detection_covariances_weigh_the_update() -> None:
+    """``sigma^2 I`` as a covariance is the constant noise; a larger covariance moves the
+    estimate less, and an anisotropic one less along its long axis."""
+    state = reference.initial_state(InitialEstimate(), SETTINGS)
+    state, _ = reference.correct(state, np.arange(5), LANDMARKS, SETTINGS)  # the map
+    state = dataclasses.replace(state, x=state.x + np.array([0.2, -0.1, 0.05]))
+    y = LANDMARKS - np.array([0.3, 0.0, 0.0])
+    s2 = SETTINGS.landmark**2 * np.ones(5)
+    plain, _ = reference.correct(state, np.arange(5), y, SETTINGS)
+    iso, _ = reference.correct(state, np.arange(5), y, SETTINGS, s2[:, None, None] * np.eye(3))
+    for name in ("R", "v", "x", "p", "P"):
+        np.testing.assert_allclose(getattr(iso, name), getattr(plain, name), atol=1e-12)
+    loose, _ = reference.correct(
+        state, np.arange(5), y, SETTINGS, 100 * s2[:, None, None] * np.eye(3)
+    )
+    moved = np.abs(plain.p - state.p).sum(axis=0)  # the map takes the innovation here
+    assert np.abs(loose.p - state.p).sum() < 0.1 * moved.sum()
+    along_x = s2[:, None, None] * np.diag([1e4, 1.0, 1.0])
+    aniso, _ = reference.correct(state, np.arange(5), y, SETTINGS, along_x)
+    moved_aniso = np.abs(aniso.p - state.p).sum(axis=0)
+    assert moved_aniso[0] < 0.1 * moved[0]  # x: loose, barely moved
+    assert moved_aniso[1] > 0.5 * moved[1]  # y: as tight as before

@@ -131,3 +131,25 @@ def test_leading_slash_frames_are_normalised() -> None:
     typename, msg = message("lislam", 1)
     msg.header.frame_id = "/camera_optical"
     assert frame_from_msg(typename, msg).frame_id == "camera_optical"
+
+
+@pytest.mark.parametrize("ros_version", [1, 2])
+def test_pose_covariances_are_read_where_every_detection_has_one(ros_version: int) -> None:
+    typename, msg = message("apriltag", ros_version)
+    assert frame_from_msg(typename, msg).covariances is None  # all zero: unknown
+    cov = np.zeros(36)
+    cov[[0, 7, 14, 21, 28, 35]] = [1e-4, 2e-4, 9e-4, 1.0, 1.0, 1.0]
+    cov[2] = cov[12] = 1e-5
+    for d in msg.detections:
+        d.pose.pose.covariance = cov.copy()
+    got = frame_from_msg(typename, msg).covariances
+    assert got is not None
+    np.testing.assert_array_equal(got[1], [[1e-4, 0, 1e-5], [0, 2e-4, 0], [1e-5, 0, 9e-4]])
+    msg.detections[0].pose.pose.covariance = np.zeros(36)
+    assert frame_from_msg(typename, msg).covariances is None  # not every detection has one
+    vtype, vmsg = message("vision", ros_version)
+    for d in vmsg.detections:
+        d.results[0].pose.covariance = cov.copy()
+    assert frame_from_msg(vtype, vmsg).covariances is None  # bbox positions have none
+    hyp = frame_from_msg(vtype, vmsg, DetectionRules(vision_position="hypothesis"))
+    assert hyp.covariances is not None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -71,3 +73,27 @@ def test_midpoints_average_neighbours() -> None:
     np.testing.assert_allclose(g[:-1], ramp[:-1] + 0.5)
     np.testing.assert_allclose(a[:-1], 2 * ramp[:-1] + 1.0)
     np.testing.assert_allclose(g[-1], ramp[-1])  # the last sample is held
+
+
+def test_a_detection_covariance_is_its_bearing_and_range_noise() -> None:
+    """Isotropic ``s^2 I`` gives the constant model's sigmas ``(s/r, s/r, s)``; a range-only
+    uncertainty stays on the range."""
+    y = np.array([1.0, -2.0, 2.0])  # r = 3
+    s = 0.02
+    iso = graph._bearing_range_cov(y, s**2 * np.eye(3))
+    np.testing.assert_allclose(iso, np.diag([s**2 / 9, s**2 / 9, s**2]), atol=1e-18)
+    u = y / 3.0
+    along = graph._bearing_range_cov(y, 0.1**2 * np.outer(u, u))
+    np.testing.assert_allclose(along, np.diag([0.0, 0.0, 0.01]), atol=1e-15)
+
+
+def test_keyframes_carry_the_detection_covariances() -> None:
+    data = _data(np.zeros(3), np.array([0.0, 0.0, 9.81]))
+    cov = np.repeat(np.eye(3)[None], 5, axis=0) * np.arange(1, 6)[:, None, None]
+    has = np.array([True, False, True, True, False])
+    keys = graph.keyframes(dataclasses.replace(data, det_cov=cov, det_has_cov=has), 0, 50 * MS)
+    assert keys.det_cov is not None
+    assert keys.det_has_cov is not None
+    assert keys.det_has_cov.tolist() == has[1:4].tolist()
+    np.testing.assert_array_equal(keys.det_cov, cov[1:4])
+    assert graph.keyframes(data, 0).det_cov is None
