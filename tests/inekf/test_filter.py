@@ -154,7 +154,7 @@ def test_duplicate_ids_and_backwards_stamps_are_errors() -> None:
 def test_detection_covariances_weigh_the_update() -> None:
     """``sigma^2 I`` as a covariance is the constant noise; a larger covariance moves the
     estimate less, and an anisotropic one less along its long axis."""
-    state = reference.initial_state(InitialEstimate(), SETTINGS)
+    state = reference.initial_state(0, SETTINGS)
     state, _ = reference.correct(state, np.arange(5), LANDMARKS, SETTINGS)  # the map
     state = dataclasses.replace(state, x=state.x + np.array([0.2, -0.1, 0.05]))
     y = LANDMARKS - np.array([0.3, 0.0, 0.0])
