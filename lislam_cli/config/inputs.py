@@ -24,6 +24,7 @@ The sections ``frames``, ``detections`` and ``ground_truth`` of the YAML configu
       max_reprojection: 2.0          # [px] tags reprojecting worse are dropped
       max_tilt: 75.0                 # [deg] tags tilted more from the line of sight are dropped
       noise: {sigma0: 0.01, d0: 5.0} # [m] detections without a covariance: sigma0 (1 + (d/d0)^2)
+      covariances: true              # false: every detection gets the estimator's constant noise
     ground_truth:
       body_frame: marker             # the frame whose pose the ground truth gives
       world_frame: world             # with body_frame: the /tf transforms used as truth
@@ -89,6 +90,7 @@ class DetectionConfig:
     corners: CornerRules = field(default_factory=CornerRules)  # pixel-corner tags
     camera: PinholeCamera | None = None  # their intrinsics (None: the log's CameraInfo)
     noise: RangeNoise | None = None  # covariances of detections without one (None: none)
+    covariances: bool = True  # False: covariances dropped (the estimators' constant noise)
 
     @property
     def time_offset_ns(self) -> int:
@@ -107,8 +109,10 @@ class DetectionConfig:
         # the pixel-corner keys only where set: other runs' metadata stays as it was
         c, default = self.corners, CornerRules()
         if c.sizes.configured:
-            sizes: dict[str, float] = {str(k): v for k, v in c.sizes.by_id.items()}
-            sizes.update(c.sizes.by_family)
+            sizes: dict[int | str, float] = {}
+            for by in (c.sizes.by_id, c.sizes.by_family):
+                for k, v in by.items():
+                    sizes[k] = v
             if c.sizes.default is not None:
                 sizes["default"] = c.sizes.default
             out["tag_size"] = sizes
@@ -117,6 +121,8 @@ class DetectionConfig:
                 out[_CORNER_KEYS[name]] = getattr(c, name)
         if self.noise is not None:
             out["noise"] = {"sigma0": self.noise.sigma0, "d0": self.noise.d0}
+        if not self.covariances:
+            out["covariances"] = False
         if self.camera is not None:
             cam = self.camera
             out["camera"] = {
@@ -253,7 +259,7 @@ def _corner_rules(data: Mapping[str, Any]) -> CornerRules:
 
 def parse_detections(data: Mapping[str, Any]) -> DetectionConfig:
     """The ``detections`` section."""
-    corner_keys = {"tag_size", "camera", "noise", *_CORNER_KEYS.values()}
+    corner_keys = {"tag_size", "camera", "noise", "covariances", *_CORNER_KEYS.values()}
     section("detections", data, {"time_offset", "vision_id", "vision_position", *corner_keys})
     offset = data.get("time_offset", 0.0)
     if (
@@ -278,7 +284,14 @@ def parse_detections(data: Mapping[str, Any]) -> DetectionConfig:
         _corner_rules(data),
         _camera(data.get("camera")),
         _noise(data.get("noise")),
+        _flag("detections.covariances", data.get("covariances", True)),
     )
+
+
+def _flag(key: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ConfigError(f"config key {key} must be true or false, got {value!r}")
+    return value
 
 
 def parse_ground_truth(data: Mapping[str, Any], base: Path | None = None) -> GroundTruthConfig:

@@ -131,7 +131,8 @@ class Inputs:
         self.rules = config.detections.rules
         self.offset_ns = config.detections.time_offset_ns
         self.pixels = pixels  # the converter of pixel-corner detections
-        self.noise = config.detections.noise  # covariances of detections without one
+        self.use_covariances = config.detections.covariances
+        self.noise = config.detections.noise if self.use_covariances else None
         self._to_imu: dict[str, Transform] = {}
         self._assembler = TruthAssembler(topics.ground_truth_velocity is not None)
         self._body: str | None = None  # the ground truth's body frame, once seen
@@ -182,7 +183,7 @@ class Inputs:
                 f"landmark position at {format_stamp(frame.stamp_ns)} is absurd (ids "
                 f"{frame.ids[far].tolist()} beyond {MAX_LANDMARK_RANGE:g} m)"
             )
-        cov = frame.covariances
+        cov = frame.covariances if self.use_covariances else None
         if cov is None and self.noise is not None:  # the configured range-dependent model
             cov = self.noise.covariances(frame.positions)
         frame = LandmarkFrame(

@@ -18,7 +18,12 @@ from lislam_cli.config.runconfig import (
 from lislam_cli.core import jit
 from lislam_cli.core.events import LandmarkFrame
 from lislam_cli.errors import ObserverError
-from lislam_cli.observer.blocks import Block, BlockEstimator, NonFiniteEstimateError
+from lislam_cli.observer.blocks import (
+    Block,
+    BlockEstimator,
+    NonFiniteEstimateError,
+    detection_rows,
+)
 from lislam_cli.observer.gains import PAPER_GRAVITY, ROS_GRAVITY, Gains
 from lislam_cli.observer.initial import InitialEstimate
 from lislam_cli.observer.reference import LandmarkInit, ObserverForm, ObserverSettings
@@ -113,3 +118,17 @@ def test_duplicate_ids_and_inadmissible_gains_raise(backend: str) -> None:
     )  # fmt: skip
     with pytest.raises(ObserverError, match="k_p"):
         est.run(block)
+
+
+def test_detection_rows_carry_the_frames_covariances() -> None:
+    stamps = np.array([0, 5_000_000], dtype=np.int64)
+    cov = np.stack([np.eye(3) * 1e-4, np.eye(3) * 4e-4])
+    frames = (
+        LandmarkFrame(6_000_000, np.array([3, 4]), np.ones((2, 3)), "imu", cov),
+        LandmarkFrame(7_000_000, np.array([4]), np.ones((1, 3)), "imu"),
+    )
+    block = Block.merge(stamps, np.zeros((2, 3)), np.zeros((2, 3)), stamps[:0], frames)
+    det = detection_rows(block, False, {}, [])
+    assert det.has_cov.tolist() == [True, True, False]
+    np.testing.assert_array_equal(det.cov[:2], cov)
+    np.testing.assert_array_equal(det.cov[2], np.zeros((3, 3)))

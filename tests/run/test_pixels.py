@@ -9,9 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lislam_cli.config.inputs import DetectionConfig
+from lislam_cli.config.inputs import DetectionConfig, parse_detections
 from lislam_cli.config.runconfig import RunConfig, TopicConfig
+from lislam_cli.core import so3
 from lislam_cli.core.events import LandmarkFrame
+from lislam_cli.core.frames import FrameTree, StaticTransform, Transform
 from lislam_cli.errors import ConfigError, LogError
 from lislam_cli.logs.read import open_log
 from lislam_cli.logs.types import TopicInfo
@@ -23,8 +25,10 @@ from lislam_cli.msgs.pixel_tags import (
     frame_from_corners,
     pixel_tags_from_msg,
 )
+from lislam_cli.run.inputs import Inputs
 from lislam_cli.run.pipeline import run_log
 from lislam_cli.run.pixels import camera_info_topic, pixel_detections
+from lislam_cli.run.topics import ResolvedTopics
 from lislam_cli.sim.scenarios import Figure8Scenario, simulate
 from lislam_cli.sim.write import CORNER_TOPICS, SIM_TAG_SIZE, _events, write_simulation
 
@@ -122,3 +126,30 @@ def test_lislam_run_on_a_corners_log(fmt: str, tmp_path: Path) -> None:
     assert result.message_counts[CORNER_TOPICS[0]] == 21
     assert result.landmarks >= 5
     assert result.errors is not None
+
+
+def test_inputs_give_frames_their_covariances_in_the_imu_frame() -> None:
+    """Message or solver covariances are rotated with the detections; detections without
+    one get ``detections.noise``'s; ``covariances: false`` drops both."""
+    R = so3.exp(np.array([0.3, -0.2, 1.0]))
+    tree = FrameTree()
+    tree.add(StaticTransform("imu", "cam", Transform(R, np.array([0.1, 0.0, 0.0]))))
+    topics = ResolvedTopics("/imu", "/tags", None, None, None)
+    p = np.array([[0.0, 0.0, 4.0], [3.0, 0.0, 4.0]])
+    cov = np.array([np.diag([1e-4, 2e-4, 3e-4]), np.eye(3) * 1e-3])
+
+    def inputs(detections: dict[str, object]) -> Inputs:
+        config = RunConfig(detections=parse_detections(detections))
+        return Inputs(config, topics, tree, "imu", Path("log.mcap"))
+
+    given = LandmarkFrame(5, np.array([1, 2]), p, "cam", cov)
+    bare = LandmarkFrame(5, np.array([1, 2]), p, "cam")
+    moved = inputs({"noise": {"sigma0": 0.01, "d0": 5.0}}).landmark_frame(given)
+    assert moved.covariances is not None
+    np.testing.assert_allclose(moved.covariances, R @ cov @ R.T, atol=1e-15)
+    modelled = inputs({"noise": {"sigma0": 0.01, "d0": 5.0}}).landmark_frame(bare).covariances
+    assert modelled is not None
+    np.testing.assert_allclose(np.diag(modelled[1]), [0.02**2] * 3, rtol=1e-12)  # d = 5 m
+    assert inputs({}).landmark_frame(bare).covariances is None
+    off = inputs({"covariances": False, "noise": {"sigma0": 0.01}})
+    assert off.landmark_frame(given).covariances is None
