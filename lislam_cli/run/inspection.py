@@ -14,12 +14,13 @@ from pathlib import Path
 
 from lislam_cli.config.runconfig import RunConfig
 from lislam_cli.core.frames import FrameTree, normalize_frame
-from lislam_cli.errors import LogError
+from lislam_cli.errors import LislamError, LogError
 from lislam_cli.logs.read import Log, open_log
 from lislam_cli.msgs import typestore
 from lislam_cli.msgs.conversions import format_stamp
 from lislam_cli.msgs.detections import DETECTION_TYPES
 from lislam_cli.run.pipeline import gravity_mismatch, read_static_transforms
+from lislam_cli.run.pixels import pixel_detections
 from lislam_cli.run.topics import ROLES, Resolution, resolve
 
 __all__ = ["Inspection", "TopicSummary", "format_inspection", "inspect_log"]
@@ -119,8 +120,9 @@ def inspect_log(path: Path, config: RunConfig | None = None) -> Inspection:
                         pairs.add((parent, normalize_frame(ts.child_frame_id)))
         run_error = None
         try:
-            resolution.topics(Path(path))
-        except LogError as err:
+            resolved = resolution.topics(Path(path))
+            pixel_detections(log, infos, config, resolved.landmarks)  # tag size, camera
+        except LislamError as err:
             run_error = str(err)
         return Inspection(
             path=Path(path),

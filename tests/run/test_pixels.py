@@ -153,3 +153,13 @@ def test_inputs_give_frames_their_covariances_in_the_imu_frame() -> None:
     assert inputs({}).landmark_frame(bare).covariances is None
     off = inputs({"covariances": False, "noise": {"sigma0": 0.01}})
     assert off.landmark_frame(given).covariances is None
+
+
+def test_inspect_says_a_corners_log_needs_a_tag_size(corners_log: Path) -> None:
+    from lislam_cli.run.inspection import inspect_log  # noqa: PLC0415 (run.inspection is heavy)
+
+    insp = inspect_log(corners_log)
+    assert insp.resolution.choices["landmarks"].topic == CORNER_TOPICS[0]
+    assert insp.run_error is not None
+    assert "config detections.tag_size" in insp.run_error
+    assert inspect_log(corners_log, CONFIG).run_error is None
