@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from lislam_cli.core import so3
+from lislam_cli.core import exact
 from lislam_cli.core.camera import PinholeCamera
 from lislam_cli.core.events import LandmarkFrame
 from lislam_cli.core.frames import normalize_frame
@@ -231,9 +231,14 @@ def frame_from_corners(
 
 
 def _tag_rotation(tag_id: int) -> Array:
-    """A tag facing the camera (its z towards it), tilted by up to about 35 degrees."""
-    tilt = np.array([0.45 * math.sin(1.7 * tag_id), 0.45 * math.cos(2.3 * tag_id), 0.0])
-    return np.asarray(so3.exp(tilt) @ np.diag([1.0, -1.0, -1.0]), dtype=np.float64)
+    """A tag facing the camera (its z towards it), tilted about the camera's x and y axes
+    by up to 26 degrees each, fixed per id (``math`` and ``exact``: the same bits on every
+    CPU)."""
+    a, b = 0.45 * math.sin(1.7 * tag_id), 0.45 * math.cos(2.3 * tag_id)
+    ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
+    ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
+    return exact.matmul(exact.matmul(rx, ry), np.diag([1.0, -1.0, -1.0]))
 
 
 def corners_msg(
@@ -255,7 +260,7 @@ def corners_msg(
     items: list[dict[str, Any]] = []
     for i, p in zip(frame.ids.tolist(), frame.positions, strict=True):
         R = _tag_rotation(int(i))
-        P = model @ R.T + p
+        P = exact.matmul(model, R.T) + p  # the written values: CPU-independent sums
         if np.any(P[:, 2] <= 0.05):
             continue
         uv = camera.project(P) + noise_px * rng.standard_normal((4, 2))
