@@ -29,7 +29,7 @@ from lislam_cli.run.inputs import Inputs
 from lislam_cli.run.pipeline import run_log
 from lislam_cli.run.pixels import camera_info_topic, pixel_detections
 from lislam_cli.run.topics import ResolvedTopics
-from lislam_cli.sim.scenarios import Figure8Scenario, simulate
+from lislam_cli.sim.scenarios import Figure8Scenario, PaperScenario, simulate
 from lislam_cli.sim.write import CORNER_TOPICS, SIM_TAG_SIZE, _events, write_simulation
 
 SC = Figure8Scenario(duration=2.0, seed=4, landmark_noise=0.0)
@@ -163,3 +163,8 @@ def test_inspect_says_a_corners_log_needs_a_tag_size(corners_log: Path) -> None:
     assert insp.run_error is not None
     assert "config detections.tag_size" in insp.run_error
     assert inspect_log(corners_log, CONFIG).run_error is None
+
+
+def test_corners_need_a_camera(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="needs a camera"):
+        write_simulation(simulate(PaperScenario()), tmp_path / "p.mcap", detections="corners")
