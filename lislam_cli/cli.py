@@ -41,7 +41,6 @@ from lislam_cli.evaluation.output import read_run
 from lislam_cli.inekf.blocks import compile_inekf
 from lislam_cli.logs.formats import FORMATS
 from lislam_cli.logs.mcap_index import compile_scan
-from lislam_cli.msgs.detections import DETECTION_KINDS
 from lislam_cli.observer.blocks import compile_core
 from lislam_cli.report.export import export_tum
 from lislam_cli.report.page import make_report
@@ -51,7 +50,7 @@ from lislam_cli.sim.devset import CASES as DEV_CASES
 from lislam_cli.sim.devset import HOLDOUT_CASES, dev_case, simulate_dev
 from lislam_cli.sim.euroc import EurocScenario, load_euroc
 from lislam_cli.sim.scenarios import Figure8Scenario, PaperScenario, figure8_from_mapping, simulate
-from lislam_cli.sim.write import default_log_name, write_simulation
+from lislam_cli.sim.write import SIM_DETECTIONS, default_log_name, write_simulation
 from lislam_cli.version import __version__
 
 __all__ = ["EXIT_CODES", "app", "main"]
@@ -355,8 +354,9 @@ def inspect(
 _OUTPUT_HELP = "Output log [default: <scenario>.mcap, .bag, or a bag directory]."
 _FORMAT_HELP = f"Log format: {', '.join(FORMATS)}."
 _DETECTIONS_HELP = (
-    f"Detection message type: {', '.join(DETECTION_KINDS)} (apriltag: apriltag_ros in ROS 1 "
-    "bags, isaac_ros_apriltag_interfaces in ROS 2 logs)."
+    f"Detection message type: {', '.join(SIM_DETECTIONS)} (apriltag: apriltag_ros in ROS 1 "
+    "bags, isaac_ros_apriltag_interfaces in ROS 2 logs; tf: tag transforms on /tf, "
+    "tag36h11:N in ROS 2 logs, tag_N in ROS 1 bags)."
 )
 _OutputOption = Annotated[Path | None, typer.Option("-o", "--output", help=_OUTPUT_HELP)]
 _FormatOption = Annotated[str, typer.Option("--format", help=_FORMAT_HELP)]
@@ -415,6 +415,14 @@ def simulate_figure8(
     frame_jitter: Annotated[
         float, typer.Option(help="Frame stamps shifted uniformly in +-jitter [s].")
     ] = 0.0,
+    camera_pan: Annotated[
+        float,
+        typer.Option(
+            help="Camera on a pan joint about the body z axis, amplitude [deg] (its pose on "
+            "/tf); 0: a fixed camera."
+        ),
+    ] = 0.0,
+    camera_pan_rate: Annotated[float, typer.Option(help="Pan frequency [Hz].")] = 0.2,
     scenario_file: Annotated[
         Path | None,
         typer.Option(
@@ -440,6 +448,8 @@ def simulate_figure8(
         "fov": fov,
         "max_range": max_range,
         "frame_jitter": frame_jitter,
+        "camera_pan": camera_pan,
+        "camera_pan_rate": camera_pan_rate,
     }
     names = {"n_landmarks": "landmarks"}
     with _errors():

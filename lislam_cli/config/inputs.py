@@ -14,6 +14,7 @@ The sections ``frames``, ``detections`` and ``ground_truth`` of the YAML configu
       time_offset: 0.0               # [s] added to the detection stamps (to the IMU clock)
       vision_id: class_id            # vision_msgs id: results[0].hypothesis.class_id, or id
       vision_position: bbox          # vision_msgs position: bbox.center, or hypothesis
+      tf_id_patterns: ['tag36h11:([0-9]+)', 'tag_([0-9]+)']  # /tf children: landmarks, ids
     ground_truth:
       body_frame: marker             # the frame whose pose the ground truth gives
       world_frame: world             # with body_frame: the /tf transforms used as truth
@@ -34,6 +35,7 @@ from lislam_cli.config.validate import section, vector
 from lislam_cli.core.frames import StaticTransform, Transform, normalize_frame
 from lislam_cli.errors import ConfigError
 from lislam_cli.msgs.detections import VISION_IDS, VISION_POSITIONS, DetectionRules
+from lislam_cli.msgs.tf_landmarks import DEFAULT_ID_PATTERNS, TfIdRules, check_patterns
 
 __all__ = [
     "DetectionConfig",
@@ -68,11 +70,13 @@ class FrameConfig:
 
 @dataclass(frozen=True)
 class DetectionConfig:
-    """Time offset of the detections and the id/position rules of ``vision_msgs``."""
+    """Time offset of the detections, the id/position rules of ``vision_msgs``, and
+    which ``/tf`` child frames are landmarks (regular expressions, one group: the id)."""
 
     time_offset: float = 0.0  # [s]
     vision_id: str = "class_id"
     vision_position: str = "bbox"
+    tf_id_patterns: tuple[str, ...] = DEFAULT_ID_PATTERNS
 
     @property
     def time_offset_ns(self) -> int:
@@ -82,12 +86,19 @@ class DetectionConfig:
     def rules(self) -> DetectionRules:
         return DetectionRules(self.vision_id, self.vision_position)
 
+    @property
+    def tf_rules(self) -> TfIdRules:
+        return TfIdRules(self.tf_id_patterns)
+
     def as_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "time_offset": self.time_offset,
             "vision_id": self.vision_id,
             "vision_position": self.vision_position,
         }
+        if self.tf_id_patterns != DEFAULT_ID_PATTERNS:  # outputs of default runs unchanged
+            out["tf_id_patterns"] = list(self.tf_id_patterns)
+        return out
 
 
 @dataclass(frozen=True)
@@ -138,7 +149,7 @@ def parse_frames(data: Mapping[str, Any]) -> FrameConfig:
 
 def parse_detections(data: Mapping[str, Any]) -> DetectionConfig:
     """The ``detections`` section."""
-    section("detections", data, {"time_offset", "vision_id", "vision_position"})
+    section("detections", data, {"time_offset", "vision_id", "vision_position", "tf_id_patterns"})
     offset = data.get("time_offset", 0.0)
     if (
         isinstance(offset, bool)
@@ -155,7 +166,13 @@ def parse_detections(data: Mapping[str, Any]) -> DetectionConfig:
                 f"config key detections.{key} must be one of {', '.join(allowed)}, got {value!r}"
             )
         values[key] = str(value)
-    return DetectionConfig(float(offset), values["vision_id"], values["vision_position"])
+    patterns: tuple[str, ...] = DEFAULT_ID_PATTERNS
+    if data.get("tf_id_patterns") is not None:
+        given = data["tf_id_patterns"]
+        if not isinstance(given, list):
+            given = [given]
+        patterns = check_patterns("detections.tf_id_patterns", given)
+    return DetectionConfig(float(offset), values["vision_id"], values["vision_position"], patterns)
 
 
 def parse_ground_truth(data: Mapping[str, Any], base: Path | None = None) -> GroundTruthConfig:

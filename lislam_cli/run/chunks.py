@@ -42,15 +42,18 @@ from lislam_cli.run.truth_batch import TruthArrays
 __all__ = ["ChunkRead", "chunk_readable"]
 
 Ints = NDArray[np.int64]
-_IMU, _FRAMES, _POSE, _VELOCITY, _OTHER = 0, 1, 2, 3, 4
+_IMU, _FRAMES, _POSE, _VELOCITY, _OTHER, _TF = 0, 1, 2, 3, 4, 5
 _MIN = -(2**63)
 _CDR_LE = np.array([0, 1, 0, 0], dtype=np.uint8)
 
 
 def chunk_readable(topics: ResolvedTopics, msgtypes: dict[str, str]) -> bool:
-    """Whether every input topic's type starts with a header (not ``/tf``)."""
+    """Whether every input topic's type starts with a header, or is the ``/tf`` of tag
+    transforms (not also the ground truth)."""
     return all(
-        typestore.normalize_msgtype(msgtypes[t]) != typestore.TF_MESSAGE for t in topics.roles()
+        typestore.normalize_msgtype(msgtypes[t]) != typestore.TF_MESSAGE
+        or (role == "landmarks" and t != topics.ground_truth_pose)
+        for t, role in topics.roles().items()
     )
 
 
@@ -133,6 +136,8 @@ class ChunkRead:
             role = roles[topic]
             if role == "imu":
                 self.code[cid] = _IMU
+            elif role == "landmarks" and self.msgtype[cid] == typestore.TF_MESSAGE:
+                self.code[cid] = _TF
             elif role == "landmarks":
                 self.code[cid] = _FRAMES
             elif read.batch_truth and topic == topics.ground_truth_pose:
@@ -172,7 +177,8 @@ class ChunkRead:
         stamps = self._check(m)
         self._imu(m, stamps)
         self._truth(m, stamps)
-        for j in np.flatnonzero((m.code == _FRAMES) | (m.code == _OTHER)).tolist():
+        one_by_one = (m.code == _FRAMES) | (m.code == _OTHER) | (m.code == _TF)
+        for j in np.flatnonzero(one_by_one).tolist():
             self._one(m, j)
         if self.read.batcher is not None:
             self.collector.truths(self.read.batcher.complete())
@@ -235,6 +241,7 @@ class ChunkRead:
             if c.would_be_full(len(rows)):
                 flush()
                 if c.full:
+                    self.read.flush_tf(c.oldest)
                     self.feed.process(c.release())
         flush()
 
@@ -303,7 +310,12 @@ class ChunkRead:
             nsec = heads[:, 8:12].copy().view("<u4")[:, 0].astype(np.int64)
             ok &= nsec < 1_000_000_000
             stamps = np.where(ok, sec * 1_000_000_000 + nsec, _MIN)
-        stamps = np.where(ok & (m.code == _FRAMES), stamps + self.offset_ns, stamps)
+            tf = m.code == _TF
+            if tf.any():  # a TFMessage: its first transform's stamp (none: not checked)
+                stamps = np.where(tf, self._tf_stamps(m, tf), stamps)
+                ok = np.where(tf, stamps != _MIN, ok)
+        frames = (m.code == _FRAMES) | (m.code == _TF)
+        stamps = np.where(ok & frames, stamps + self.offset_ns, stamps)
         newest = self.collector.newest
         prior = np.maximum.accumulate(np.concatenate([[newest], stamps]))
         before = prior[:-1]
@@ -317,6 +329,18 @@ class ChunkRead:
             )
         self.collector.advance(int(prior[-1]))
         return stamps
+
+    @staticmethod
+    def _tf_stamps(m: _Wanted, tf: NDArray[np.bool_]) -> Ints:
+        """The first transform's header stamp of each CDR ``TFMessage`` (``_MIN``: none)."""
+        ok = tf & (m.size >= 16)
+        heads = _gather(m.buffer, np.where(ok, m.start, 0), 16)
+        ok &= np.all(heads[:, :4] == _CDR_LE, axis=1)
+        count = heads[:, 4:8].copy().view("<u4")[:, 0]
+        sec = heads[:, 8:12].copy().view("<i4")[:, 0].astype(np.int64)
+        nsec = heads[:, 12:16].copy().view("<u4")[:, 0].astype(np.int64)
+        ok &= (count > 0) & (nsec < 1_000_000_000)
+        return np.where(ok, sec * 1_000_000_000 + nsec, _MIN)
 
     def _imu(self, m: _Wanted, stamps: Ints) -> None:
         sel = np.flatnonzero(m.code == _IMU)
@@ -401,7 +425,8 @@ class ChunkRead:
                     converted = self.inputs.landmark_frame(frame)
                 except LogError as err:
                     raise LogError(f"{self.read.path}: topic {topic}: {err}") from err
-                self.collector.frame(topic, converted)
+                if converted is not None:
+                    self.collector.frame(topic, converted)
                 return
         if msgtype == typestore.IMU and self.read.topics.imu == topic and not self.ros1:
             fast = fastdecode.imu(raw, MAX_GYRO, MAX_ACCEL)

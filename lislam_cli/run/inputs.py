@@ -9,6 +9,7 @@ Inputs beyond the ``MAX_*`` bounds are corrupt, not physics: a run stops on them
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,17 +20,19 @@ from lislam_cli.config.runconfig import RunConfig
 from lislam_cli.core.events import EventKind, LandmarkFrame
 from lislam_cli.core.frames import (
     FrameTree,
-    Transform,
     frame_to,
     normalize_frame,
     transforms_from_tf_msg,
 )
+from lislam_cli.core.tf_chain import DynamicEdges, DynamicTransform
 from lislam_cli.errors import LogError
 from lislam_cli.logs.read import Log, RawMessage
 from lislam_cli.msgs import conversions as messages
-from lislam_cli.msgs import detections
+from lislam_cli.msgs import detections, typestore
 from lislam_cli.msgs.conversions import format_stamp
+from lislam_cli.msgs.tf_landmarks import TfLandmarkGrouper
 from lislam_cli.run.groundtruth import BodyPose, TruthAssembler, body_poses_from_msg
+from lislam_cli.run.tf_chain import FrameChains
 from lislam_cli.run.topics import ResolvedTopics
 from lislam_cli.run.truth_batch import PoseBatcher
 
@@ -114,7 +117,13 @@ class Inputs:
     """Converts raw messages to events as they are read (frames, truth)."""
 
     def __init__(
-        self, config: RunConfig, topics: ResolvedTopics, tree: FrameTree, imu_frame: str, path: Path
+        self,
+        config: RunConfig,
+        topics: ResolvedTopics,
+        tree: FrameTree,
+        imu_frame: str,
+        path: Path,
+        load_dynamic: Callable[[], DynamicEdges] | None = None,
     ) -> None:
         self.config = config
         self.topics = topics
@@ -123,7 +132,13 @@ class Inputs:
         self.path = path
         self.rules = config.detections.rules
         self.offset_ns = config.detections.time_offset_ns
-        self._to_imu: dict[str, Transform] = {}
+        #: detection frames to the IMU: static chains, or /tf ones read by ``load_dynamic``
+        self.chains = FrameChains(tree, imu_frame, load_dynamic)
+        landmark_type = topics.msgtypes.get(topics.landmarks, "")
+        #: tag transforms on /tf grouped into frames, when the landmark topic is a /tf
+        self.tf: TfLandmarkGrouper | None = None
+        if typestore.normalize_msgtype(landmark_type) == typestore.TF_MESSAGE:
+            self.tf = TfLandmarkGrouper(config.detections.tf_rules)
         self._assembler = TruthAssembler(topics.ground_truth_velocity is not None)
         self._body: str | None = None  # the ground truth's body frame, once seen
 
@@ -137,7 +152,7 @@ class Inputs:
             return [(stamp, _IMU, sample)]
         if role == "landmarks":
             frame = self.landmark_frame(detections.frame_from_msg(raw.msgtype, raw.msg, self.rules))
-            return [(frame.stamp_ns, _FRAME, frame)]
+            return [] if frame is None else [(frame.stamp_ns, _FRAME, frame)]
         stamp = _header_stamp(raw, self.path)
         out: list[tuple[int, int, object]] = [(stamp, _TRUTH, Copy(raw.msgtype, raw.msg))]
         if role == "ground_truth_map":
@@ -161,8 +176,28 @@ class Inputs:
     def truth_without_velocity(self) -> int:
         return self._assembler.without_velocity
 
-    def landmark_frame(self, frame: LandmarkFrame) -> LandmarkFrame:
-        """A detection frame (in its header's frame) in the IMU frame, stamp + offset."""
+    def tf_frames(self, msg: Any) -> list[LandmarkFrame]:
+        """The landmark frames (in the IMU frame) that a ``/tf`` message completes."""
+        return self._converted([] if self.tf is None else self.tf.add(msg))
+
+    def flush_tf(self, before_ns: int | None = None) -> list[LandmarkFrame]:
+        """The pending ``/tf`` landmark frames older than ``before_ns`` (``None``: all)."""
+        if self.tf is None:
+            return []
+        before = None if before_ns is None else before_ns - self.offset_ns  # camera clock
+        return self._converted(self.tf.flush(before))
+
+    def _converted(self, found: list[LandmarkFrame]) -> list[LandmarkFrame]:
+        out = []
+        for frame in found:
+            converted = self.landmark_frame(frame)
+            if converted is not None:
+                out.append(converted)
+        return out
+
+    def landmark_frame(self, frame: LandmarkFrame) -> LandmarkFrame | None:
+        """A detection frame (in its header's frame) in the IMU frame, stamp + offset;
+        ``None`` when it is skipped (outside the span of a moving joint's /tf samples)."""
         far = np.abs(frame.positions).max(axis=1, initial=0.0) > MAX_LANDMARK_RANGE
         if far.any():
             raise LogError(
@@ -174,23 +209,22 @@ class Inputs:
         )
         if frame.frame_id in ("", self.imu_frame):
             return LandmarkFrame(frame.stamp_ns, frame.ids, frame.positions, self.imu_frame)
-        to_imu = self._to_imu.get(frame.frame_id)
+        if not self.imu_frame:
+            raise LogError(
+                f"at {format_stamp(frame.stamp_ns)}: landmarks are in frame "
+                f"'{frame.frame_id}' but the IMU messages name no frame; set config "
+                "frames.imu"
+            )
+        to_imu = self.chains.to_imu(frame.frame_id, frame.stamp_ns)
         if to_imu is None:
-            if not self.imu_frame:
-                raise LogError(
-                    f"at {format_stamp(frame.stamp_ns)}: landmarks are in frame "
-                    f"'{frame.frame_id}' but the IMU messages name no frame; set config "
-                    "frames.imu"
-                )
-            found = self.tree.lookup(self.imu_frame, frame.frame_id)
-            if found is None:
-                raise LogError(
-                    f"at {format_stamp(frame.stamp_ns)}: landmarks are in frame "
-                    f"'{frame.frame_id}' and no transform from it to the IMU frame "
-                    f"'{self.imu_frame}' is known ({_known(self.tree)}; add one to "
-                    "/tf_static or config frames.transforms)"
-                )
-            to_imu = self._to_imu[frame.frame_id] = found
+            raise LogError(
+                f"at {format_stamp(frame.stamp_ns)}: landmarks are in frame "
+                f"'{frame.frame_id}' and no transform from it to the IMU frame "
+                f"'{self.imu_frame}' is known ({self.chains.known()}; add one to "
+                "/tf_static or config frames.transforms)"
+            )
+        if isinstance(to_imu, DynamicTransform):
+            return None  # counted by self.chains
         return frame_to(frame, to_imu, self.imu_frame)
 
     def pose_batcher(self, stamp_ns: int) -> PoseBatcher:

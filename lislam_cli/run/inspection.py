@@ -2,13 +2,13 @@
 
 :func:`inspect_log` reads the log once without decoding (counts, rates, time span), then
 decodes only ``/tf_static``, the first message of the IMU and landmark topics (their
-frames) and the first messages of ``/tf`` (its frame pairs). :func:`format_inspection`
+frames) and the first messages of ``/tf`` (its frame pairs, and which of its child frames
+are landmarks by ``detections.tf_id_patterns``). :func:`format_inspection`
 renders the result as lines of text; the CLI prints them.
 """
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +19,14 @@ from lislam_cli.logs.read import Log, open_log
 from lislam_cli.msgs import typestore
 from lislam_cli.msgs.conversions import format_stamp
 from lislam_cli.msgs.detections import DETECTION_TYPES
+from lislam_cli.msgs.tf_landmarks import TfIdRules
 from lislam_cli.run.pipeline import gravity_mismatch, read_static_transforms
+from lislam_cli.run.tf_chain import (
+    TfSample,
+    dynamic_tf_topics,
+    sample_tf_topic,
+    tf_landmark_topics,
+)
 from lislam_cli.run.topics import ROLES, Resolution, resolve
 
 __all__ = ["Inspection", "TopicSummary", "format_inspection", "inspect_log"]
@@ -70,6 +77,7 @@ class Inspection:
     run_error: str | None  # why ``lislam run`` would stop before streaming, if it would
     run_warning: str | None = None  # what it would warn about (a gravity convention)
     damage: str | None = None  # where a damaged file stops being readable, and how much was
+    tf_samples: tuple[TfSample, ...] = ()  # what the first /tf messages hold, per topic
 
 
 def _first_frame(log: Log, topic: str) -> str | None:
@@ -93,7 +101,15 @@ def inspect_log(path: Path, config: RunConfig | None = None) -> Inspection:
             TopicSummary(n, i.msgtype, i.count, first.get(n, 0), last.get(n, 0))
             for n, i in infos.items()
         )
-        resolution = resolve(infos, config)
+        rules = config.detections.tf_rules
+        samples = tuple(
+            sample_tf_topic(log, t, rules, _TF_SAMPLE)
+            for t in dynamic_tf_topics(infos, config.topics.tf_static)
+        )
+        tf_landmarks = {s.topic for s in samples if s.ids}
+        if config.topics.landmarks is None:
+            tf_landmarks |= set(tf_landmark_topics(log, infos, config.topics.tf_static, rules))
+        resolution = resolve(infos, config, tf_landmarks)
         static = resolution.choices["tf_static"].topic
         tree: FrameTree | None = None
         tree_error = None
@@ -104,19 +120,18 @@ def inspect_log(path: Path, config: RunConfig | None = None) -> Inspection:
         frames: dict[str, str] = {}
         for role in ("imu", "landmarks"):
             chosen = resolution.choices[role].topic
-            if chosen is not None:
+            if chosen is not None and infos[chosen].msgtype != typestore.TF_MESSAGE:
                 first_frame = _first_frame(log, chosen)
                 if first_frame is not None:
                     frames[role] = first_frame
         if config.frames.imu is not None:
             frames["imu"] = config.frames.imu
-        pairs: set[tuple[str, str]] = set()
-        for name, info in infos.items():
-            if typestore.normalize_msgtype(info.msgtype) == typestore.TF_MESSAGE and name != static:
-                for raw in itertools.islice(log.messages([name]), _TF_SAMPLE):
-                    for ts in raw.msg.transforms:
-                        parent = normalize_frame(ts.header.frame_id)
-                        pairs.add((parent, normalize_frame(ts.child_frame_id)))
+        pairs = {pair for s in samples if s.topic != static for pair in s.others}
+        for s in samples:
+            if s.topic == resolution.choices["landmarks"].topic and s.ids:
+                parents = {p for p, c in _landmark_pairs(log, s.topic, rules)}
+                if len(parents) == 1:
+                    frames["landmarks"] = next(iter(parents))
         run_error = None
         try:
             resolution.topics(Path(path))
@@ -137,7 +152,21 @@ def inspect_log(path: Path, config: RunConfig | None = None) -> Inspection:
             tf_pairs=tuple(sorted(pairs)),
             run_error=run_error,
             run_warning=gravity_mismatch(Path(path), config),
+            tf_samples=samples,
         )
+
+
+def _landmark_pairs(log: Log, topic: str, rules: TfIdRules) -> set[tuple[str, str]]:
+    """``(parent, child)`` of the landmark transforms of the first messages of ``topic``."""
+    out: set[tuple[str, str]] = set()
+    for n, raw in enumerate(log.messages([topic])):
+        if n >= _TF_SAMPLE:
+            break
+        for ts in raw.msg.transforms:
+            child = normalize_frame(ts.child_frame_id)
+            if rules.landmark_id(child) is not None:
+                out.add((normalize_frame(ts.header.frame_id), child))
+    return out
 
 
 def _frame_lines(insp: Inspection) -> list[str]:
@@ -159,6 +188,16 @@ def _frame_lines(insp: Inspection) -> list[str]:
     if insp.tf_pairs:
         listed = ", ".join(f"{p} -> {c}" for p, c in insp.tf_pairs)
         out.append(f"dynamic transforms (first {_TF_SAMPLE} /tf messages): {listed}")
+    used = insp.resolution.choices["landmarks"].topic
+    for s in insp.tf_samples:
+        if s.ids:
+            ids = ", ".join(str(i) for i in s.ids)
+            state = "used as landmarks" if s.topic == used else "not used"
+            out.append(
+                f"tag transforms on {s.topic} (first {s.messages} messages; {state}): ids "
+                f"{ids}, child frames {', '.join(s.landmark_children[:6])}"
+                f"{', ...' if len(s.landmark_children) > 6 else ''}"
+            )
     imu, lms = insp.frames.get("imu"), insp.frames.get("landmarks")
     if imu is not None and lms is not None and insp.tree is not None:
         if lms in ("", imu):
@@ -168,6 +207,11 @@ def _frame_lines(insp: Inspection) -> list[str]:
                 f"landmarks are in frame '{lms}' but the IMU messages name no frame: "
                 "set config frames.imu"
             )
+        elif insp.tree.lookup(imu, lms) is None and _connected(insp, imu, lms):
+            out.append(
+                f"landmark frame '{lms}' -> IMU frame '{imu}': through dynamic /tf transforms "
+                "(a moving joint: interpolated at each detection's stamp)"
+            )
         elif insp.tree.lookup(imu, lms) is None:
             out.append(
                 f"landmark frame '{lms}' -> IMU frame '{imu}': NO TRANSFORM KNOWN "
@@ -176,6 +220,20 @@ def _frame_lines(insp: Inspection) -> list[str]:
         else:
             out.append(f"landmark frame '{lms}' -> IMU frame '{imu}': transform known")
     return out
+
+
+def _connected(insp: Inspection, a: str, b: str) -> bool:
+    """Whether frames ``a`` and ``b`` are joined by static and dynamic transforms."""
+    edges = [(e.parent, e.child) for e in insp.tree or ()] + list(insp.tf_pairs)
+    seen, todo = {a}, [a]
+    while todo:
+        f = todo.pop()
+        for p, c in edges:
+            for x, y in ((p, c), (c, p)):
+                if x == f and y not in seen:
+                    seen.add(y)
+                    todo.append(y)
+    return b in seen
 
 
 def format_inspection(insp: Inspection) -> list[str]:

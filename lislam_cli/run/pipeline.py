@@ -52,6 +52,7 @@ import yaml
 from mcap.reader import make_reader
 
 from lislam_cli.config.runconfig import RunConfig
+from lislam_cli.core.tf_chain import DynamicEdges
 from lislam_cli.errors import ConfigError, LogError
 from lislam_cli.logs.bag_index import ChunkedBag, open_chunked_bag
 from lislam_cli.logs.mcap_index import ChunkedMcap, open_chunked
@@ -77,6 +78,7 @@ from lislam_cli.run.read import BlockSink, Feed, ProgressCallback, Read
 from lislam_cli.run.reorder import Collector
 from lislam_cli.run.smoothed import SmoothedRun, concat_truths, summary_of, write_smoothed
 from lislam_cli.run.smoothed import metadata as smoothed_metadata
+from lislam_cli.run.tf_chain import dynamic_tf_topics, read_dynamic_edges, tf_landmark_topics
 from lislam_cli.run.topics import ResolvedTopics, resolve_topics
 from lislam_cli.smoother.problem import Recording
 from lislam_cli.smoother.solve import available as smoother_available
@@ -200,11 +202,23 @@ class _Stream:
     def __init__(self, reader: Log, config: RunConfig, input_path: Path) -> None:
         self.reader, self.path = reader, input_path
         self.infos = infos = reader.topics()
-        self.topics = topics = resolve_topics(infos, config, input_path)
+        tf_landmarks: list[str] = []
+        if config.topics.landmarks is None:
+            static = config.topics.tf_static
+            tf_landmarks = tf_landmark_topics(reader, infos, static, config.detections.tf_rules)
+        self.topics = topics = resolve_topics(infos, config, input_path, tf_landmarks)
         self.roles = roles = topics.roles()
         tree = read_static_transforms(reader, topics.tf_static, config)
         self.imu_frame = imu_frame_of(reader, topics.imu, config)
-        self.inputs = Inputs(config, topics, tree, self.imu_frame, input_path)
+        dynamic = dynamic_tf_topics(infos, topics.tf_static)
+        rules = config.detections.tf_rules
+
+        def load_dynamic() -> DynamicEdges:
+            return read_dynamic_edges(input_path, dynamic, rules)
+
+        self.inputs = Inputs(
+            config, topics, tree, self.imu_frame, input_path, load_dynamic if dynamic else None
+        )
         self.total = sum(infos[t].count for t in roles)
         self.collector = Collector(
             int(config.reorder_window * 1e9), str(input_path), topics.imu, collecting.BLOCK_EVENTS
@@ -313,8 +327,16 @@ def run_log(
             est = run.estimator
             if not est.started:
                 raise LogError(f"{input_path}: topic {topics.imu}: no IMU message")
+            skipped = inputs.chains.skip_warnings()
             if est.frames == 0:
-                raise LogError(f"{input_path}: topic {topics.landmarks}: no landmark frame")
+                why = _no_frames(inputs, config)
+                raise LogError(f"{input_path}: topic {topics.landmarks}: no landmark frame{why}")
+            warnings += skipped
+            if inputs.tf is not None and inputs.tf.late:
+                warnings.append(
+                    f"{inputs.tf.late} tag transforms on {topics.landmarks} came after their "
+                    "stamp's frame was handed over: dropped"
+                )
             without = inputs.truth_without_velocity + read.without_velocity
             if topics.ground_truth_pose is not None and without > 2:
                 warnings.append(
@@ -376,6 +398,21 @@ def run_log(
         smoothed=smoothed,
         estimator_notes=_notes(run.estimator),
     )
+
+
+def _no_frames(inputs: Inputs, config: RunConfig) -> str:
+    """Why a run saw no landmark frame, when it can say."""
+    skipped = inputs.chains.skip_warnings()
+    if skipped:
+        return f" ({'; '.join(skipped)})"
+    if inputs.tf is not None:
+        others = ", ".join(f"{p} -> {c}" for p, c in sorted(inputs.tf.others)[:8])
+        patterns = ", ".join(config.detections.tf_id_patterns)
+        return (
+            f" (no transform's child frame matches detections.tf_id_patterns: {patterns}; "
+            f"transforms seen: {others or 'none'})"
+        )
+    return ""
 
 
 def _resolve_smoother(config: RunConfig) -> RunConfig:

@@ -163,7 +163,8 @@ class Read:
         return done
 
     def finish(self) -> None:
-        """The last truth samples, after the last message."""
+        """The last truth samples and /tf landmark frames, after the last message."""
+        self.flush_tf(None)
         pose_topic = self.topics.ground_truth_pose
         if self.batcher is not None:
             self.collector.truths(self.batcher.complete(final=True))
@@ -174,15 +175,52 @@ class Read:
         return self.reader.messages(list(roles))
 
     def generic(self, message: RawMessage, role: str, raw: bytes | None) -> None:
-        try:
-            events = self.inputs.events(message, role)
-        except LogError as err:
-            raise LogError(f"{self.path}: topic {message.topic}: {err}") from err
-        self.feed.events(message.topic, events, raw)
+        if role == "landmarks" and self.inputs.tf is not None:
+            self.tf_message(message, raw)
+        else:
+            try:
+                events = self.inputs.events(message, role)
+            except LogError as err:
+                raise LogError(f"{self.path}: topic {message.topic}: {err}") from err
+            self.feed.events(message.topic, events, raw)
         if self.collector.full and not self.collector.prechecked:
             self.release()  # the chunk reader releases at the end of a chunk
 
+    def tf_message(self, message: RawMessage, raw: bytes | None) -> None:
+        """A ``/tf`` message of the landmark topic: its stamp (the first transform's, plus
+        the time offset) checked against the window, the frames it completes collected
+        (and the ground truth, when the topic is that too)."""
+        topic = message.topic
+        transforms = message.msg.transforms
+        try:
+            if len(transforms):
+                stamp = messages.stamp_to_ns(transforms[0].header.stamp)
+                self.collector.check(topic, stamp + self.inputs.offset_ns)
+            frames = self.inputs.tf_frames(message.msg)
+            events = []
+            if topic == self.topics.ground_truth_pose:
+                events = self.inputs.events(message, "ground_truth_pose")
+        except LogError as err:
+            raise LogError(f"{self.path}: topic {topic}: {err}") from err
+        for frame in frames:
+            self.collector.frame(topic, frame, checked=True)
+        self.feed.events(topic, events, raw)
+
+    def flush_tf(self, before_ns: int | None) -> None:
+        """The pending ``/tf`` landmark frames older than ``before_ns`` (``None``: all)
+        collected: before a block is released past them."""
+        if self.inputs.tf is None:
+            return
+        topic = self.topics.landmarks
+        try:
+            frames = self.inputs.flush_tf(before_ns)
+        except LogError as err:
+            raise LogError(f"{self.path}: topic {topic}: {err}") from err
+        for frame in frames:
+            self.collector.frame(topic, frame, checked=True)
+
     def release(self) -> None:
+        self.flush_tf(self.collector.oldest)
         if self.batcher is not None:
             self.collector.truths(self.batcher.complete())
         self.feed.process(self.collector.release())

@@ -156,8 +156,21 @@ class Collector:
         if len(stamps):
             self._imu_chunks.append((stamps, self._seqs(len(stamps)), values))
 
-    def frame(self, topic: str, frame: LandmarkFrame) -> None:
-        seq = self._accept(frame.stamp_ns, topic)
+    def check(self, topic: str, stamp: int) -> None:
+        """LogError for an input older than the window (unless ``prechecked``); the newest
+        stamp advanced (a ``/tf`` message whose frames come later: ``frame(checked=True)``)."""
+        if not self.prechecked and stamp < self._newest - self.window_ns:
+            raise late_error(self.path, topic, stamp, self._newest, self.window_ns)
+        self._newest = max(self._newest, stamp)
+
+    def frame(self, topic: str, frame: LandmarkFrame, checked: bool = False) -> None:
+        """A landmark frame; ``checked``: its stamp passed :meth:`check` when it arrived."""
+        if checked:
+            self._seq += 1
+            self._count += 1
+            seq = self._seq
+        else:
+            seq = self._accept(frame.stamp_ns, topic)
         self._frames.append((frame.stamp_ns, seq, topic, frame))
 
     def truth(self, topic: str, truth: TruthState) -> None:

@@ -4,7 +4,9 @@ Roles and the types that fill them:
 
 * ``imu`` — ``sensor_msgs/Imu``;
 * ``landmarks`` — a detection type of ``msgs.detections.DETECTION_TYPES`` (a
-  ``LandmarkArray`` only on a topic not named like ground truth);
+  ``LandmarkArray`` only on a topic not named like ground truth); without one, a
+  ``tf2_msgs/TFMessage`` topic whose transforms name landmarks (``msgs.tf_landmarks``: the
+  caller samples the topics, ``tf_landmarks``); ``topics.landmarks`` may name one too;
 * ``ground_truth_pose`` — ``PoseStamped`` or ``TransformStamped`` on any topic,
   ``nav_msgs/Odometry`` only on a topic named like ground truth (other odometry is an
   estimate: wheel odometry, VIO), ``tf2_msgs/TFMessage`` (``/tf``) only when
@@ -20,7 +22,7 @@ ground-truth roles), else it is an error listing them and naming the config key
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -89,11 +91,12 @@ class ResolvedTopics:
     msgtypes: Mapping[str, str] = field(default_factory=dict)
 
     def roles(self) -> dict[str, str]:
-        """Streamed topic name to role (``tf_static`` is read before the stream)."""
+        """Streamed topic name to role (``tf_static`` is read before the stream; a ``/tf``
+        of tag transforms and ground truth both is ``landmarks``: ``run.read`` does both)."""
         out = {self.imu: "imu", self.landmarks: "landmarks"}
         for role in ("ground_truth_pose", "ground_truth_velocity", "ground_truth_map"):
             topic = getattr(self, role)
-            if topic is not None:
+            if topic is not None and topic not in out:
                 out[topic] = role
         return out
 
@@ -195,8 +198,14 @@ def _configured(
     return Choice(role, configured, f"config {key}")
 
 
-def resolve(topics: Mapping[str, TopicInfo], config: RunConfig) -> Resolution:
-    """Choose every role's topic (errors are recorded, not raised: see ``inspect``)."""
+def resolve(
+    topics: Mapping[str, TopicInfo], config: RunConfig, tf_landmarks: Collection[str] = ()
+) -> Resolution:
+    """Choose every role's topic (errors are recorded, not raised: see ``inspect``).
+
+    ``tf_landmarks``: the ``TFMessage`` topics seen to carry landmark transforms; one is
+    the landmark topic when the log has no detection topic.
+    """
     cfg = config.topics
     own = {t: i for t, i in topics.items() if not t.startswith("/lislam/")}
     unusable: dict[str, str] = {}
@@ -221,9 +230,22 @@ def resolve(topics: Mapping[str, TopicInfo], config: RunConfig) -> Resolution:
             f"{t} ({_type(own, t)}) has {w.split(':')[0]}" for t, w in unusable.items()
         )
         hint = f" ({listed})"
-    choices["landmarks"] = _pick(
-        "landmarks", cfg.landmarks, det_types, dets, topics, required=True, missing_hint=hint
-    )
+    tf_dets = sorted(t for t in tf_landmarks if t in own)
+    if cfg.landmarks is None and not dets and tf_dets:
+        choices["landmarks"] = _pick_tf_landmarks(tf_dets, config)
+    else:
+        choices["landmarks"] = _pick(
+            "landmarks",
+            cfg.landmarks,
+            (*det_types, typestore.TF_MESSAGE),
+            dets,
+            topics,
+            required=True,
+            missing_hint=hint,
+        )
+    tf_landmark_topic = choices["landmarks"].topic
+    if tf_landmark_topic is not None and _type(topics, tf_landmark_topic) != typestore.TF_MESSAGE:
+        tf_landmark_topic = None
 
     gt = config.ground_truth
     tf_truth = gt.body_frame is not None and gt.world_frame is not None
@@ -241,12 +263,18 @@ def resolve(topics: Mapping[str, TopicInfo], config: RunConfig) -> Resolution:
     for t in _of(own, (typestore.TF_MESSAGE,)):
         if t == static.topic:
             continue
+        if t in tf_dets and tf_landmark_topic is None:
+            unusable[t] = (
+                "tag transforms, not used: the log has a detection topic (set "
+                f"topics.landmarks: {t} to use them)"
+            )
         if tf_truth:
             poses.append(t)
-        else:
+        elif t != tf_landmark_topic and t not in unusable:
             unusable[t] = (
                 "dynamic transforms; used as ground truth only with ground_truth.world_frame "
-                "and ground_truth.body_frame"
+                "and ground_truth.body_frame (and to move detections, for a camera on a "
+                "moving joint)"
             )
     pose_types = (
         typestore.POSE_STAMPED,
@@ -292,6 +320,22 @@ def resolve(topics: Mapping[str, TopicInfo], config: RunConfig) -> Resolution:
     return Resolution(choices, dict(sorted(unusable.items())), POSE_TOPIC in topics)
 
 
+def _pick_tf_landmarks(candidates: list[str], config: RunConfig) -> Choice:
+    """The ``/tf`` topic of the tag transforms (``/tf`` itself among several)."""
+    patterns = ", ".join(config.detections.tf_id_patterns)
+    why = f"no detection topic: tag transforms (child frames matching {patterns})"
+    if len(candidates) == 1 or "/tf" in candidates:
+        only = "/tf" if "/tf" in candidates else candidates[0]
+        return Choice("landmarks", only, why)
+    return Choice(
+        "landmarks",
+        None,
+        "",
+        f"several transform topics with tag transforms: {', '.join(candidates)}; choose one "
+        "with config key topics.landmarks",
+    )
+
+
 def _pick_static(
     configured: str | None, topics: Mapping[str, TopicInfo], own: Mapping[str, TopicInfo]
 ) -> Choice:
@@ -305,10 +349,13 @@ def _pick_static(
 
 
 def resolve_topics(
-    topics: Mapping[str, TopicInfo], config: RunConfig, path: Path
+    topics: Mapping[str, TopicInfo],
+    config: RunConfig,
+    path: Path,
+    tf_landmarks: Collection[str] = (),
 ) -> ResolvedTopics:
     """The topics of a run (LogError for a missing IMU or landmark topic, or ambiguity)."""
-    resolved = resolve(topics, config).topics(path)
+    resolved = resolve(topics, config, tf_landmarks).topics(path)
     used = [*resolved.roles(), *([resolved.tf_static] if resolved.tf_static else [])]
     types = {t: _type(topics, t) for t in used}
     return ResolvedTopics(

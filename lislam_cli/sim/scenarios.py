@@ -36,6 +36,7 @@ __all__ = [
     "PaperScenario",
     "Simulation",
     "TruthSample",
+    "camera_pan_rotation",
     "camera_visible",
     "figure8_from_mapping",
     "figure8_truth",
@@ -106,6 +107,9 @@ class Figure8Scenario:
     fov: float = 100.0  # [deg] full cone angle of the camera
     max_range: float = 8.0  # [m]
     camera_offset: tuple[float, float, float] = (0.1, 0.0, 0.0)  # camera in body [m]
+    camera_pan: float = 0.0  # [deg] amplitude of a pan joint about body z (0: fixed camera)
+    camera_pan_rate: float = 0.2  # [Hz] the pan's frequency (theta = pan sin(2 pi f t))
+    camera_pan_tf_rate: float = 30.0  # [Hz] the joint's /tf rate in a written log
     frame_jitter: float = 0.0  # [s] frame stamps shifted uniformly in +-frame_jitter
     gyro_noise: float = 0.005  # [rad/s]
     accel_noise: float = 0.05  # [m/s^2]
@@ -134,6 +138,12 @@ class Figure8Scenario:
         for name in ("gyro_noise", "accel_noise", "landmark_noise"):
             if getattr(self, name) < 0.0:
                 raise ConfigError(f"scenario {name} must be >= 0")
+        if not 0.0 <= self.camera_pan < 180.0:
+            raise ConfigError(f"scenario camera_pan must be in [0, 180) deg, got {self.camera_pan}")
+        for name in ("camera_pan_rate", "camera_pan_tf_rate"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"scenario {name} must be > 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -291,9 +301,21 @@ def figure8_truth(sc: Figure8Scenario, t: float) -> TruthSample:
     return TruthSample(R=R, v=v, x=x, gyro=gyro, accel=accel)
 
 
-def camera_visible(sc: Figure8Scenario, y_body: Array) -> NDArray[np.bool_]:
-    """Which body-frame landmark positions lie in the camera's field of view and range."""
-    c = exact.matmul(y_body - np.asarray(sc.camera_offset), FORWARD_CAMERA)
+def camera_pan_rotation(sc: Figure8Scenario, t: float) -> Array:
+    """The pan joint's rotation at ``t`` [s from the start]: about body z by
+    ``camera_pan sin(2 pi camera_pan_rate t)``."""
+    theta = math.radians(sc.camera_pan) * math.sin(2.0 * math.pi * sc.camera_pan_rate * t)
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def camera_visible(sc: Figure8Scenario, y_body: Array, t: float = 0.0) -> NDArray[np.bool_]:
+    """Which body-frame landmark positions lie in the camera's field of view and range
+    (at ``t`` [s], for a panning camera)."""
+    axes = FORWARD_CAMERA
+    if sc.camera_pan != 0.0:
+        axes = exact.matmul(camera_pan_rotation(sc, t), FORWARD_CAMERA)
+    c = exact.matmul(y_body - np.asarray(sc.camera_offset), axes)
     dist = np.sqrt(c[:, 0] * c[:, 0] + c[:, 1] * c[:, 1] + c[:, 2] * c[:, 2])  # not BLAS
     cos_half = math.cos(math.radians(0.5 * sc.fov))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -347,6 +369,6 @@ def _figure8_frame(
     stamp, t = stamp_t
     truth = figure8_truth(sc, t)
     y = exact.matmul(true_map.positions - truth.x, truth.R)
-    seen = camera_visible(sc, y)
+    seen = camera_visible(sc, y, t)
     noisy = y[seen] + sc.landmark_noise * rng.standard_normal((int(seen.sum()), 3))
     return LandmarkFrame(stamp, true_map.ids[seen], noisy, "imu")

@@ -11,8 +11,13 @@ in the IMU frame, once at the first stamp); ``/groundtruth/pose``
 
 Cameras: figure8's is the frame ``camera`` with the optical-frame rotation
 ``sim.scenarios.FORWARD_CAMERA`` at ``camera_offset`` (the simulator's in-memory events stay
-in the IMU frame; they are moved to the camera frame here); EuRoC's is ``cam0`` at
-``T_BS``. The paper's scenario has no camera: its landmarks stay in the IMU frame and it
+in the IMU frame; they are moved to the camera frame here); with ``camera_pan`` it sits on
+a pan joint: ``imu -> camera_pan`` on ``/tf`` (the rotation about z at ``camera_offset``, at
+``camera_pan_tf_rate``) and ``camera_pan -> camera`` (``FORWARD_CAMERA``) in ``/tf_static``,
+the detections moved to the camera frame with the joint's exact pose at their stamp.
+``--detections tf`` writes the detections as tag transforms on ``/tf``
+(``msgs.tf_landmarks``: ``tag36h11:N`` in ROS 2 logs, ``tag_N`` in ROS 1 bags). EuRoC's is
+``cam0`` at ``T_BS``. The paper's scenario has no camera: its landmarks stay in the IMU frame and it
 writes no ``/tf_static``. Formats: ``logs.formats.FORMATS``; ``--detections apriltag`` writes
 ``apriltag_ros/AprilTagDetectionArray`` in ROS 1 bags and
 ``isaac_ros_apriltag_interfaces/AprilTagDetectionArray`` in ROS 2 logs (apriltag_ros has
@@ -22,6 +27,7 @@ no ROS 2 release with 3D poses).
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -36,13 +42,28 @@ from lislam_cli.logs.formats import FORMATS, open_writer, ros_version
 from lislam_cli.msgs import conversions, translate
 from lislam_cli.msgs import typestore as schemas
 from lislam_cli.msgs.detections import DETECTION_KINDS, detection_msg
+from lislam_cli.msgs.tf_landmarks import tf_landmarks_msg
 from lislam_cli.observer.gains import ROS_GRAVITY
 from lislam_cli.sim.devset import DevSimulation
 from lislam_cli.sim.euroc import EUROC_DEFECTS, EurocSimulation
-from lislam_cli.sim.scenarios import FORWARD_CAMERA, Event, Figure8Scenario, Simulation
+from lislam_cli.sim.scenarios import (
+    FORWARD_CAMERA,
+    Event,
+    Figure8Scenario,
+    Simulation,
+    camera_pan_rotation,
+)
 from lislam_cli.version import __version__
 
-__all__ = ["SIM_TOPICS", "default_log_name", "static_transforms", "write_simulation"]
+__all__ = [
+    "SIM_DETECTIONS",
+    "SIM_TOPICS",
+    "TF_TOPIC",
+    "default_log_name",
+    "pan_joint",
+    "static_transforms",
+    "write_simulation",
+]
 
 SIM_TOPICS = {
     "imu": "/imu",
@@ -53,6 +74,12 @@ SIM_TOPICS = {
     "tf_static": "/tf_static",
 }
 CAMERA_FRAME = "camera"
+TF_TOPIC = "/tf"
+#: ``--detections``: the detection types (``msgs.detections.DETECTION_KINDS``) and ``tf``
+#: (tag transforms on ``/tf``) -> their topic
+SIM_DETECTIONS = {**DETECTION_KINDS, "tf": TF_TOPIC}
+PAN_FRAME = "camera_pan"
+_PAN_FIELDS = ("camera_pan", "camera_pan_rate", "camera_pan_tf_rate")
 
 
 def default_log_name(stem: str, fmt: str) -> Path:
@@ -72,23 +99,69 @@ def static_transforms(sim: AnySimulation) -> tuple[StaticTransform, ...]:
     if isinstance(sim, EurocSimulation | DevSimulation):
         return sim.static_transforms
     if isinstance(sim.scenario, Figure8Scenario):
+        if sim.scenario.camera_pan != 0.0:
+            return (
+                StaticTransform(PAN_FRAME, CAMERA_FRAME, Transform.of(FORWARD_CAMERA, [0, 0, 0])),
+            )
         imu = "imu"
         camera = Transform.of(FORWARD_CAMERA, sim.scenario.camera_offset)
         return (StaticTransform(imu, CAMERA_FRAME, camera),)
     return ()
 
 
-def _events(sim: AnySimulation) -> Iterator[Event]:
-    """The events as the log holds them: landmark frames in the camera frame."""
+@dataclasses.dataclass(frozen=True)
+class _Joint:
+    """A moving joint's pose at a stamp, written to ``/tf``."""
+
+    stamp_ns: int
+    edge: StaticTransform
+
+
+def pan_joint(sc: Figure8Scenario, stamp_ns: int) -> StaticTransform:
+    """The pan joint's pose ``imu -> camera_pan`` at a stamp."""
+    t = (stamp_ns - sc.start_ns) * 1e-9
+    return StaticTransform(
+        "imu", PAN_FRAME, Transform.of(camera_pan_rotation(sc, t), sc.camera_offset)
+    )
+
+
+def _pan_stamps(sc: Figure8Scenario) -> Iterator[int]:
+    """The joint's /tf stamps: at ``camera_pan_tf_rate`` over the whole flight and one
+    period beyond (jittered frames may fall after the last IMU stamp)."""
+    count = math.ceil(sc.duration * sc.camera_pan_tf_rate) + 1
+    for k in range(count + 1):
+        yield sc.start_ns + round(k * 1e9 / sc.camera_pan_tf_rate)
+
+
+def _events(sim: AnySimulation) -> Iterator[Event | _Joint]:
+    """The events as the log holds them: landmark frames in the camera frame; a panning
+    camera's joint poses merged in stamp order."""
     if isinstance(sim, EurocSimulation | DevSimulation) or not isinstance(
         sim.scenario, Figure8Scenario
     ):
         yield from sim.events()
         return
+    sc = sim.scenario
     (camera,) = static_transforms(sim)
-    to_camera = camera.transform.inverse()
+    if sc.camera_pan == 0.0:
+        to_camera = camera.transform.inverse()
+        for ev in sim.events():
+            yield frame_to(ev, to_camera, camera.child) if isinstance(ev, LandmarkFrame) else ev
+        return
+    joints = _pan_stamps(sc)
+    next_joint: int | None = next(joints)
     for ev in sim.events():
-        yield frame_to(ev, to_camera, camera.child) if isinstance(ev, LandmarkFrame) else ev
+        while next_joint is not None and next_joint <= ev.stamp_ns:
+            yield _Joint(next_joint, pan_joint(sc, next_joint))
+            next_joint = next(joints, None)
+        if isinstance(ev, LandmarkFrame):
+            mount = pan_joint(sc, ev.stamp_ns).transform.compose(camera.transform)
+            yield frame_to(ev, mount.inverse(), camera.child)
+        else:
+            yield ev
+    while next_joint is not None:
+        yield _Joint(next_joint, pan_joint(sc, next_joint))
+        next_joint = next(joints, None)
 
 
 def _scenario_yaml(sim: AnySimulation) -> str:
@@ -109,6 +182,9 @@ def _scenario_yaml(sim: AnySimulation) -> str:
         data["kind"] = type(sc).__name__
         return yaml.safe_dump(data, sort_keys=True)
     data = dataclasses.asdict(sim.scenario)
+    if isinstance(sim.scenario, Figure8Scenario) and sim.scenario.camera_pan == 0.0:
+        for name in _PAN_FIELDS:  # a fixed camera's log is as before the pan existed
+            data.pop(name)
     data["gravity"] = [float(c) for c in sim.scenario.gravity.vector]
     data["kind"] = type(sim.scenario).__name__
     return yaml.safe_dump(data, sort_keys=True)
@@ -144,13 +220,13 @@ def write_simulation(
     """Write every event of ``sim`` to ``path`` in ``fmt``; returns the number of conversions."""
     if fmt not in FORMATS:
         raise ConfigError(f"unknown log format {fmt!r} (one of {', '.join(FORMATS)})")
-    if detections not in DETECTION_KINDS:
+    if detections not in SIM_DETECTIONS:
         raise ConfigError(
-            f"unknown detection type {detections!r} (one of {', '.join(DETECTION_KINDS)})"
+            f"unknown detection type {detections!r} (one of {', '.join(SIM_DETECTIONS)})"
         )
     version = ros_version(fmt)
     store = schemas.ros1_typestore() if version == 1 else schemas.typestore()
-    topic = DETECTION_KINDS[detections]
+    topic = SIM_DETECTIONS[detections]
     count = 0
     with open_writer(Path(path), fmt, force=force) as writer:
         m = sim.true_map
@@ -172,9 +248,17 @@ def write_simulation(
                     SIM_TOPICS["imu"], schemas.IMU, conversions.imu_to_msg(ev), ev.stamp_ns
                 )
             elif isinstance(ev, LandmarkFrame):
-                typename, plain = detection_msg(detections, ev, version)
+                if detections == "tf":
+                    if not len(ev.ids):  # a detector broadcasts nothing when it sees no tag
+                        continue
+                    typename, plain = tf_landmarks_msg(ev, version)
+                else:
+                    typename, plain = detection_msg(detections, ev, version)
                 msg = translate.build(plain, typename, store)
                 writer.write(topic, typename, msg, ev.stamp_ns)
+            elif isinstance(ev, _Joint):
+                tf = translate.build(_tf_static((ev.edge,), ev.stamp_ns), schemas.TF_MESSAGE, store)
+                writer.write(TF_TOPIC, schemas.TF_MESSAGE, tf, ev.stamp_ns)
             elif isinstance(ev, GroundTruthPose):
                 msg = conversions.pose_stamped_msg(
                     ev.stamp_ns, ev.frame_id, ev.rotation, ev.position

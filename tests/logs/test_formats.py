@@ -1,7 +1,8 @@
 """Every format x detection type: written by the project's writers, read back, same estimate.
 
 The matrix runs the same short figure-eight scenario through every log format and every
-detection type and checks that ``lislam run`` gives the same estimate to 1e-9.
+detection type (and tag transforms on ``/tf``) and checks that ``lislam run`` gives the same
+estimate to 1e-9.
 """
 
 from __future__ import annotations
@@ -22,12 +23,18 @@ from lislam_cli.errors import ConfigError, OutputError
 from lislam_cli.logs.formats import FORMATS, open_writer
 from lislam_cli.logs.read import open_log
 from lislam_cli.msgs import typestore
-from lislam_cli.msgs.detections import DETECTION_KINDS, frame_from_msg
+from lislam_cli.msgs.detections import frame_from_msg
+from lislam_cli.msgs.tf_landmarks import TfIdRules, TfLandmarkGrouper
 from lislam_cli.run.pipeline import run_log
 from lislam_cli.sim.scenarios import Figure8Scenario, Simulation, simulate
-from lislam_cli.sim.write import default_log_name, static_transforms, write_simulation
+from lislam_cli.sim.write import (
+    SIM_DETECTIONS,
+    default_log_name,
+    static_transforms,
+    write_simulation,
+)
 
-MATRIX = list(itertools.product(FORMATS, DETECTION_KINDS))
+MATRIX = list(itertools.product(FORMATS, SIM_DETECTIONS))
 TYPES = {
     ("lislam", 1): typestore.LANDMARK_ARRAY,
     ("lislam", 2): typestore.LANDMARK_ARRAY,
@@ -37,6 +44,8 @@ TYPES = {
     ("apriltag", 2): typestore.ISAAC_APRILTAG_ARRAY,
     ("vision", 1): typestore.DETECTION3D_ARRAY,
     ("vision", 2): typestore.DETECTION3D_ARRAY,
+    ("tf", 1): typestore.TF_MESSAGE,
+    ("tf", 2): typestore.TF_MESSAGE,
 }
 
 
@@ -109,11 +118,16 @@ def test_round_trip(
     version = 1 if fmt == "ros1" else 2
     with open_log(matrix[fmt, kind]) as log:
         topics = log.topics()
-        topic = DETECTION_KINDS[kind]
+        topic = SIM_DETECTIONS[kind]
         assert typestore.normalize_msgtype(topics[topic].msgtype) == TYPES[kind, version]
         assert topics["/imu"].count == 201
         assert topics["/tf_static"].count == 1
-        got = [frame_from_msg(r.msgtype, r.msg) for r in log.messages([topic])]
+        if kind == "tf":  # tag transforms, one message a frame: grouped by stamp
+            grouper = TfLandmarkGrouper(TfIdRules())
+            got = [f for r in log.messages([topic]) for f in grouper.add(r.msg)]
+            got += grouper.flush()
+        else:
+            got = [frame_from_msg(r.msgtype, r.msg) for r in log.messages([topic])]
         (tf,) = [r.msg for r in log.messages(["/tf_static"])]
     assert len(got) == len(expected) == 21
     for g, e in zip(got, expected, strict=True):
