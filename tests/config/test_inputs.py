@@ -114,3 +114,14 @@ def test_ground_truth_map_file_is_relative_to_the_config(tmp_path: Path) -> None
         parse_ground_truth({"map_file": ""})
     with pytest.raises(ConfigError, match="world_frame must be a frame name"):
         parse_ground_truth({"world_frame": 3})
+
+
+def test_tf_id_patterns() -> None:
+    d = parse_detections({"tf_id_patterns": [r"tag16h5:(\d+)"]})
+    assert d.tf_rules.landmark_id("tag16h5:4") == 4
+    assert d.tf_rules.landmark_id("tag36h11:4") is None
+    assert parse_detections(d.as_dict()) == d
+    assert parse_detections({"tf_id_patterns": r"cube_(\d+)"}).tf_id_patterns == (r"cube_(\d+)",)
+    assert "tf_id_patterns" not in DetectionConfig().as_dict()  # default runs' metadata unchanged
+    with pytest.raises(ConfigError, match=r"detections\.tf_id_patterns\[0\].*exactly one group"):
+        parse_detections({"tf_id_patterns": ["tag_\\d+"]})

@@ -190,3 +190,22 @@ def test_a_lislam_output_is_named_as_one(tmp_path: Path) -> None:
         assert res.exit_code == code, res.output
         assert "this is an output of lislam run" in res.output, res.output
     assert "no IMU topic" not in res.output.splitlines()[-1]
+
+
+def test_inspect_a_log_of_tag_transforms(tmp_path: Path) -> None:
+    path = tmp_path / "tags.bag"
+    sc = Figure8Scenario(duration=1.0, camera_pan=20.0)
+    write_simulation(simulate(sc), path, fmt="ros1", detections="tf")
+    lines = format_inspection(inspect_log(path))
+    (chosen,) = [line for line in lines if line.startswith("  landmarks:")]
+    assert "/tf: no detection topic: tag transforms (child frames matching" in chosen
+    assert chosen.endswith("; frame 'camera'")
+    (tags,) = [line for line in lines if line.startswith("tag transforms on /tf")]
+    assert "used as landmarks" in tags
+    assert "child frames tag_" in tags
+    assert "dynamic transforms (first 200 /tf messages): imu -> camera_pan" in lines  # no tags
+    assert (
+        "landmark frame 'camera' -> IMU frame 'imu': through dynamic /tf transforms "
+        "(a moving joint: interpolated at each detection's stamp)"
+    ) in lines
+    assert lines[-1] == "lislam run can use this log"

@@ -131,3 +131,40 @@ def test_truth_names() -> None:
     assert is_truth_name("/vicon/drone/pose")
     assert is_truth_name("/MoCap/x")
     assert not is_truth_name("/odom")
+
+
+def test_landmarks_from_tf_without_a_detection_topic() -> None:
+    t = topics(imu=typestore.IMU, tf=typestore.TF_MESSAGE, tf_static=typestore.TF_MESSAGE)
+    with pytest.raises(LogError, match="no landmark topic in the log"):
+        resolve_topics(t, RunConfig(), P)  # /tf without tags (as sampled by the caller)
+    r = resolve_topics(t, RunConfig(), P, ["/tf"])
+    assert (r.landmarks, r.tf_static) == ("/tf", "/tf_static")
+    assert r.msgtypes["/tf"] == typestore.TF_MESSAGE
+    choice = resolve(t, RunConfig(), ["/tf"]).choices["landmarks"]
+    assert choice.reason.startswith("no detection topic: tag transforms (child frames matching ")
+    assert "/tf" not in resolve(t, RunConfig(), ["/tf"]).unusable
+
+
+def test_a_detection_topic_wins_over_tf_unless_configured() -> None:
+    t = {**BASE, **topics(tf=typestore.TF_MESSAGE)}
+    r = resolve(t, RunConfig(), ["/tf"])
+    assert r.choices["landmarks"].topic == "/tags"
+    assert "set topics.landmarks: /tf to use them" in r.unusable["/tf"]
+    cfg = RunConfig(topics=TopicConfig(landmarks="/tf"))
+    assert resolve_topics(t, cfg, P).landmarks == "/tf"
+
+
+def test_several_tf_topics_with_tags() -> None:
+    t = topics(imu=typestore.IMU, cam1__tf=typestore.TF_MESSAGE, cam2__tf=typestore.TF_MESSAGE)
+    with pytest.raises(LogError, match="several transform topics with tag transforms"):
+        resolve_topics(t, RunConfig(), P, ["/cam1/tf", "/cam2/tf"])
+    t = {**t, **topics(tf=typestore.TF_MESSAGE)}
+    assert resolve_topics(t, RunConfig(), P, ["/cam1/tf", "/tf"]).landmarks == "/tf"
+
+
+def test_tf_of_tags_and_ground_truth_is_one_streamed_topic() -> None:
+    t = topics(imu=typestore.IMU, tf=typestore.TF_MESSAGE)
+    gt = GroundTruthConfig(body_frame="imu", world_frame="world")
+    r = resolve_topics(t, RunConfig(ground_truth=gt), P, ["/tf"])
+    assert (r.landmarks, r.ground_truth_pose) == ("/tf", "/tf")
+    assert r.roles() == {"/imu": "imu", "/tf": "landmarks"}  # run.read does both

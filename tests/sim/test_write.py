@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from lislam_cli.core.events import LandmarkFrame
 from lislam_cli.errors import ConfigError
@@ -13,7 +14,14 @@ from lislam_cli.logs.read import open_log
 from lislam_cli.msgs import typestore as schemas
 from lislam_cli.msgs.detections import DETECTION_KINDS
 from lislam_cli.sim.scenarios import FORWARD_CAMERA, Figure8Scenario, PaperScenario, simulate
-from lislam_cli.sim.write import SIM_TOPICS, default_log_name, static_transforms, write_simulation
+from lislam_cli.sim.write import (
+    SIM_DETECTIONS,
+    SIM_TOPICS,
+    default_log_name,
+    pan_joint,
+    static_transforms,
+    write_simulation,
+)
 
 FIGURE8 = simulate(Figure8Scenario(duration=0.3, seed=1))
 PAPER = simulate(PaperScenario(duration=0.05))
@@ -94,3 +102,55 @@ def test_bad_format_and_detection_type(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="unknown detection type 'aruco'"):
         write_simulation(PAPER, tmp_path / "x", detections="aruco")
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize(("fmt", "child"), [("ros1", "tag_"), ("mcap", "tag36h11:")])
+def test_tf_detections_are_tag_transforms(tmp_path: Path, fmt: str, child: str) -> None:
+    sim = simulate(Figure8Scenario(duration=3.0, seed=5, fov=30.0, max_range=4.0))
+    path = tmp_path / default_log_name("t", fmt)
+    write_simulation(sim, path, fmt=fmt, detections="tf")
+    frames = [e for e in sim.events() if isinstance(e, LandmarkFrame)]
+    with open_log(path) as log:
+        msgs = [r.msg for r in log.messages([SIM_DETECTIONS["tf"]])]
+    assert len(msgs) == sum(1 for f in frames if len(f.ids))  # nothing for a frame of no tag
+    assert len(msgs) < len(frames)
+    for m in msgs:
+        assert {t.header.frame_id.lstrip("/") for t in m.transforms} == {"camera"}
+        assert all(t.child_frame_id.startswith(child) for t in m.transforms)
+
+
+def test_a_panning_camera_has_its_joint_on_tf(tmp_path: Path) -> None:
+    sc = Figure8Scenario(duration=0.5, seed=1, camera_pan=30.0, camera_pan_rate=0.5)
+    sim = simulate(sc)
+    (mount,) = static_transforms(sim)
+    assert (mount.parent, mount.child) == ("camera_pan", "camera")
+    np.testing.assert_array_equal(mount.transform.rotation, FORWARD_CAMERA)
+    path = tmp_path / "pan.mcap"
+    write_simulation(sim, path)
+    with open_log(path) as log:
+        joints = [r.msg.transforms[0] for r in log.messages(["/tf"])]
+        dets = [r.msg for r in log.messages(["/landmarks"])]
+    assert len(joints) == 17  # 30 Hz over 0.5 s, and one period beyond
+    stamps = [j.header.stamp.sec * 10**9 + j.header.stamp.nanosec for j in joints]
+    assert stamps == sorted(stamps)
+    assert {(j.header.frame_id, j.child_frame_id) for j in joints} == {("imu", "camera_pan")}
+    # the detections are in the camera frame of the joint at their stamp
+    ev = [e for e in sim.events() if isinstance(e, LandmarkFrame) and len(e.ids)][-1]
+    (msg,) = [d for d in dets if d.header.stamp.sec * 10**9 + d.header.stamp.nanosec == ev.stamp_ns]
+    T = pan_joint(sc, ev.stamp_ns).transform.compose(mount.transform)
+    y = np.array([[lm.position.x, lm.position.y, lm.position.z] for lm in msg.landmarks])
+    np.testing.assert_allclose(T.apply(y), ev.positions, atol=1e-12)
+
+
+def test_a_fixed_camera_scenario_records_no_pan(tmp_path: Path) -> None:
+    """The scenario metadata of a fixed camera is as before the pan existed."""
+
+    def scenario(sc: Figure8Scenario) -> str:
+        path = tmp_path / "m.mcap"
+        write_simulation(simulate(sc), path, force=True)
+        with path.open("rb") as f:
+            (record,) = make_reader(f).iter_metadata()
+        return str(record.metadata["scenario"])
+
+    assert "camera_pan" not in scenario(Figure8Scenario(duration=0.1))
+    assert "camera_pan: 30.0" in scenario(Figure8Scenario(duration=0.1, camera_pan=30.0))
