@@ -6,7 +6,7 @@ static tree alone when it can (composed once, cached), else through the static t
 the dynamic transforms of the log's ``/tf`` topics, interpolated at each detection's stamp
 (``core.tf_chain``). The dynamic transforms are read on first need, in one pass over the
 ``/tf`` topics (``read_dynamic_edges``: every transform whose child is not a landmark of
-``detections.tf_id_patterns``; about 100 bytes a sample held in memory). A detection whose
+``detections.tf_id_patterns``; 104 bytes a sample held in memory). A detection whose
 stamp lies outside the samples of an edge of its chain is skipped and counted per edge.
 """
 

@@ -20,8 +20,8 @@ the detections moved to the camera frame with the joint's exact pose at their st
 ``cam0`` at ``T_BS``. The paper's scenario has no camera: its landmarks stay in the IMU frame and it
 writes no ``/tf_static``. Formats: ``logs.formats.FORMATS``; ``--detections apriltag`` writes
 ``apriltag_ros/AprilTagDetectionArray`` in ROS 1 bags and
-``isaac_ros_apriltag_interfaces/AprilTagDetectionArray`` in ROS 2 logs (apriltag_ros has
-no ROS 2 release with 3D poses).
+``isaac_ros_apriltag_interfaces/AprilTagDetectionArray`` in ROS 2 logs (ROS 2's apriltag_ros
+has no detection message with 3D poses: it broadcasts them on ``/tf``, ``--detections tf``).
 """
 
 from __future__ import annotations

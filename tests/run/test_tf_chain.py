@@ -186,7 +186,9 @@ def test_a_panning_camera_is_as_accurate_as_a_fixed_one(tmp_path: Path) -> None:
     config = RunConfig()
     out = {}
     for name, sc in (("fixed", fixed), ("panning", panning)):
-        res = pipeline.run_log(_log(tmp_path, sc, "mcap", "tf"), tmp_path / f"{name}.mcap", config)
+        (tmp_path / name).mkdir()
+        log = _log(tmp_path / name, sc, "mcap", "tf")
+        res = pipeline.run_log(log, tmp_path / f"{name}.mcap", config)
         assert res.errors is not None
         out[name] = res.errors
     a, b = out["fixed"], out["panning"]
