@@ -16,7 +16,9 @@ counted (``late``).
 
 from __future__ import annotations
 
+import math
 import re
+import struct
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -34,10 +36,16 @@ from lislam_cli.msgs.conversions import format_stamp, stamp_to_ns
 __all__ = [
     "DEFAULT_ID_PATTERNS",
     "TfIdRules",
+    "TfItem",
     "TfLandmarkGrouper",
     "check_patterns",
+    "tf_items",
+    "tf_items_cdr",
     "tf_landmarks_msg",
 ]
+
+#: One transform: header stamp [ns], header frame, child frame, translation x, y, z.
+TfItem = tuple[int, str, str, float, float, float]
 
 #: ROS 2 apriltag_ros (``family:id``, with or without ``tag``), ROS 1 apriltag_ros
 #: (``tag_N``), aruco_ros and other marker detectors (``aruco_N``, ``marker_N``).
@@ -87,15 +95,71 @@ class TfIdRules:
 
     def landmark_id(self, child: str) -> int | None:
         """The id of a landmark child frame (leading ``/`` dropped), else ``None``."""
-        name = normalize_frame(child)
-        for p in self.patterns:
-            m = _compiled(p).fullmatch(name)
-            if m is not None:
-                try:
-                    return int(m.group(1))
-                except (TypeError, ValueError):
-                    return None
+        return _landmark_id(self.patterns, child)
+
+
+@lru_cache(maxsize=4096)
+def _landmark_id(patterns: tuple[str, ...], child: str) -> int | None:
+    name = normalize_frame(child)
+    for p in patterns:
+        m = _compiled(p).fullmatch(name)
+        if m is not None:
+            try:
+                return int(m.group(1))
+            except (TypeError, ValueError):
+                return None
+    return None
+
+
+def tf_items(msg: Any) -> list[TfItem]:
+    """The transforms of a decoded ``TFMessage`` as :data:`TfItem`s."""
+    out = []
+    for ts in msg.transforms:
+        tr = ts.transform.translation
+        stamp = stamp_to_ns(ts.header.stamp)
+        out.append(
+            (stamp, ts.header.frame_id, ts.child_frame_id, float(tr.x), float(tr.y), float(tr.z))
+        )
+    return out
+
+
+_CDR_LE = b"\x00\x01\x00\x00"
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_XYZ = struct.Struct("<3d")
+
+
+def tf_items_cdr(raw: bytes) -> list[TfItem] | None:
+    """The transforms of a CDR (little-endian) ``TFMessage`` read from its bytes; ``None``
+    when they are not plainly sound (the caller decodes the message generically)."""
+    if len(raw) < 8 or raw[:4] != _CDR_LE:
         return None
+    try:
+        (n,) = _U32.unpack_from(raw, 4)
+        pos = 8
+        out = []
+        for _ in range(n):
+            pos += -(pos - 4) % 4  # the header: 4-aligned (offsets after the 4-byte prefix)
+            sec, nsec = _STAMP.unpack_from(raw, pos)
+            names = []
+            pos += 8
+            for _k in range(2):  # frame_id, child_frame_id: length with the NUL, bytes
+                pos += -(pos - 4) % 4
+                (length,) = _U32.unpack_from(raw, pos)
+                end = pos + 4 + length
+                if length < 1 or end > len(raw) or raw[end - 1] != 0:
+                    return None
+                names.append(raw[pos + 4 : end - 1].decode("utf-8"))
+                pos = end
+            pos += -(pos - 4) % 8  # Transform: float64s, 8-aligned
+            x, y, z = _XYZ.unpack_from(raw, pos)
+            pos += 56  # translation and rotation
+            if nsec >= 1_000_000_000 or pos > len(raw):
+                return None
+            out.append((sec * 1_000_000_000 + nsec, names[0], names[1], x, y, z))
+    except (struct.error, UnicodeDecodeError):
+        return None
+    return out
 
 
 @dataclass(frozen=True)
@@ -112,28 +176,32 @@ class TfLandmarkGrouper:
     def __init__(self, rules: TfIdRules) -> None:
         self.rules = rules
         self._pending: dict[tuple[int, str], _Group] = {}
-        self._done: deque[tuple[int, str]] = deque(maxlen=256)
+        self._done: set[tuple[int, str]] = set()  # frames handed over (the last 256)
+        self._done_order: deque[tuple[int, str]] = deque()
         self._newest: int | None = None
         self.late = 0  #: transforms dropped: their stamp was already handed over
         self.others: set[tuple[str, str]] = set()  #: (parent, child) of non-landmarks
 
     def add(self, msg: Any) -> list[LandmarkFrame]:
         """The frames a message completes (stamps older than its newest landmark's)."""
+        return self.add_items(tf_items(msg))
+
+    def add_items(self, items: list[TfItem]) -> list[LandmarkFrame]:
+        """:meth:`add` for the transforms of a message as :data:`TfItem`s."""
         newest = None
-        for ts in msg.transforms:
-            parent, child = normalize_frame(ts.header.frame_id), normalize_frame(ts.child_frame_id)
-            i = self.rules.landmark_id(child)
+        patterns = self.rules.patterns
+        for stamp, parent_id, child_id, x, y, z in items:
+            i = _landmark_id(patterns, child_id)
             if i is None:
-                self.others.add((parent, child))
+                self.others.add((normalize_frame(parent_id), normalize_frame(child_id)))
                 continue
-            stamp = stamp_to_ns(ts.header.stamp)
+            parent, child = normalize_frame(parent_id), child_id
             key = (stamp, parent)
             if key in self._done:
                 self.late += 1
                 continue
-            tr = ts.transform.translation
-            p = (float(tr.x), float(tr.y), float(tr.z))
-            if not all(np.isfinite(p)):
+            p = (x, y, z)
+            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
                 at = format_stamp(stamp)
                 raise LogError(f"landmark position at {at} is not finite (ids [{i}])")
             group = self._pending.get(key)
@@ -159,7 +227,10 @@ class TfLandmarkGrouper:
         out = []
         for key in keys:
             g = self._pending.pop(key)
-            self._done.append(key)
+            self._done.add(key)
+            self._done_order.append(key)
+            if len(self._done_order) > 256:
+                self._done.discard(self._done_order.popleft())
             ids = np.array(g.ids, dtype=np.int64)
             positions = np.array(g.positions, dtype=np.float64).reshape(-1, 3)
             out.append(LandmarkFrame(g.stamp_ns, ids, positions, g.frame_id))

@@ -7,8 +7,10 @@ and its Vector3Stamped velocity — are decoded as arrays, their copies gathered
 payload; landmark frames and everything else are decoded one by one (the project's
 ``LandmarkArray`` from its bytes, other types by rosbags). A message that is not plainly
 sound (another layout, a non-finite value) takes the message-by-message path, which
-names what is wrong. Every input of a role with a ``std_msgs/Header`` qualifies; a log
-whose ground truth is ``/tf`` is read by :class:`run.read.Read`.
+names what is wrong. Every input of a role with a ``std_msgs/Header`` qualifies, and the
+``/tf`` of tag transforms (its messages' first stamps checked with the others, their
+transforms read from the bytes: ``msgs.tf_landmarks.tf_items_cdr``); a log whose ground
+truth is ``/tf`` is read by :class:`run.read.Read`.
 
 An indexed ROS 1 bag (``logs.bag_index``) is read the same way with the ROS 1 decoders
 (``msgs.ros1``; copies converted to CDR), but its inputs go to the collector message by
@@ -428,6 +430,8 @@ class ChunkRead:
                 if converted is not None:
                     self.collector.frame(topic, converted)
                 return
+        if m.code[j] == _TF and not self.ros1 and self.read.tf_fast(topic, raw):
+            return
         if msgtype == typestore.IMU and self.read.topics.imu == topic and not self.ros1:
             fast = fastdecode.imu(raw, MAX_GYRO, MAX_ACCEL)
             if fast is not None:

@@ -30,7 +30,7 @@ from lislam_cli.logs.read import Log, RawMessage
 from lislam_cli.msgs import conversions as messages
 from lislam_cli.msgs import detections, typestore
 from lislam_cli.msgs.conversions import format_stamp
-from lislam_cli.msgs.tf_landmarks import TfLandmarkGrouper
+from lislam_cli.msgs.tf_landmarks import TfItem, TfLandmarkGrouper
 from lislam_cli.run.groundtruth import BodyPose, TruthAssembler, body_poses_from_msg
 from lislam_cli.run.tf_chain import FrameChains
 from lislam_cli.run.topics import ResolvedTopics
@@ -176,9 +176,9 @@ class Inputs:
     def truth_without_velocity(self) -> int:
         return self._assembler.without_velocity
 
-    def tf_frames(self, msg: Any) -> list[LandmarkFrame]:
+    def tf_frames(self, items: list[TfItem]) -> list[LandmarkFrame]:
         """The landmark frames (in the IMU frame) that a ``/tf`` message completes."""
-        return self._converted([] if self.tf is None else self.tf.add(msg))
+        return self._converted([] if self.tf is None else self.tf.add_items(items))
 
     def flush_tf(self, before_ns: int | None = None) -> list[LandmarkFrame]:
         """The pending ``/tf`` landmark frames older than ``before_ns`` (``None``: all)."""

@@ -20,6 +20,7 @@ from lislam_cli.msgs import conversions as messages
 from lislam_cli.msgs import decode as fastdecode
 from lislam_cli.msgs import typestore as schemas
 from lislam_cli.msgs.conversions import format_stamp
+from lislam_cli.msgs.tf_landmarks import TfItem, tf_items, tf_items_cdr
 from lislam_cli.observer.blocks import IMU, NonFiniteEstimateError
 from lislam_cli.run.groundtruth import body_poses_from_msg
 from lislam_cli.run.inputs import MAX_ACCEL, MAX_GYRO, Copy, Inputs
@@ -159,6 +160,10 @@ class Read:
                 elif self.batch_truth and topic == velocity_topic:
                     self.velocity(topic, msgtype, log_time, raw)
                     continue
+                elif topic == self.topics.landmarks and self.tf_fast(topic, raw):
+                    if self.collector.full and not self.collector.prechecked:
+                        self.release()
+                    continue
                 self.generic(decode(topic, msgtype, log_time, raw), roles[topic], raw)
         return done
 
@@ -187,24 +192,40 @@ class Read:
             self.release()  # the chunk reader releases at the end of a chunk
 
     def tf_message(self, message: RawMessage, raw: bytes | None) -> None:
-        """A ``/tf`` message of the landmark topic: its stamp (the first transform's, plus
-        the time offset) checked against the window, the frames it completes collected
-        (and the ground truth, when the topic is that too)."""
-        topic = message.topic
-        transforms = message.msg.transforms
+        """A decoded ``/tf`` message of the landmark topic (and its ground truth, when the
+        topic is that too): see :meth:`tf_items`."""
+        events: list[tuple[int, int, object]] = []
         try:
-            if len(transforms):
-                stamp = messages.stamp_to_ns(transforms[0].header.stamp)
-                self.collector.check(topic, stamp + self.inputs.offset_ns)
-            frames = self.inputs.tf_frames(message.msg)
-            events = []
-            if topic == self.topics.ground_truth_pose:
+            items = tf_items(message.msg)
+            if message.topic == self.topics.ground_truth_pose:
                 events = self.inputs.events(message, "ground_truth_pose")
+        except LogError as err:
+            raise LogError(f"{self.path}: topic {message.topic}: {err}") from err
+        self.tf_items(message.topic, items)
+        self.feed.events(message.topic, events, raw)
+
+    def tf_fast(self, topic: str, raw: bytes) -> bool:
+        """A CDR ``/tf`` message of tag transforms only read from its bytes, if it can be."""
+        if self.inputs.tf is None or topic == self.topics.ground_truth_pose:
+            return False
+        items = tf_items_cdr(raw)
+        if items is None:
+            return False
+        self.tf_items(topic, items)
+        return True
+
+    def tf_items(self, topic: str, items: list[TfItem]) -> None:
+        """The transforms of a ``/tf`` message of the landmark topic: its stamp (the first
+        transform's, plus the time offset) checked against the window, the frames it
+        completes collected."""
+        try:
+            if items:
+                self.collector.check(topic, items[0][0] + self.inputs.offset_ns)
+            frames = self.inputs.tf_frames(items)
         except LogError as err:
             raise LogError(f"{self.path}: topic {topic}: {err}") from err
         for frame in frames:
             self.collector.frame(topic, frame, checked=True)
-        self.feed.events(topic, events, raw)
 
     def flush_tf(self, before_ns: int | None) -> None:
         """The pending ``/tf`` landmark frames older than ``before_ns`` (``None``: all)

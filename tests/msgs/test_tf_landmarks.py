@@ -15,6 +15,8 @@ from lislam_cli.msgs.tf_landmarks import (
     TfIdRules,
     TfLandmarkGrouper,
     check_patterns,
+    tf_items,
+    tf_items_cdr,
     tf_landmarks_msg,
 )
 
@@ -158,3 +160,21 @@ def test_writer_round_trip(version: int, child: str) -> None:
     assert back.frame_id == "camera"
     assert np.array_equal(back.ids, frame.ids)
     assert np.array_equal(back.positions, frame.positions)
+
+
+@pytest.mark.parametrize("names", [("camera", "tag36h11:12"), ("c", "tag_7"), ("cam_x", "a")])
+def test_cdr_items_equal_the_decoded_message(names: tuple[str, str]) -> None:
+    """Strings of every length modulo the alignments, several transforms."""
+    store = typestore.typestore()
+    parent, child = names
+    msg = tf_msg(
+        _ts(10**9 + 5, parent, child, (0.25, -1.5, 3.0)),
+        _ts(10**9 + 5, parent + "_b", child + "1", (1e-3, 2.0, -7.0)),
+        _ts(2 * 10**9, "x", "tag_3", (4.0, 5.0, 6.0)),
+    )
+    raw = bytes(store.serialize_cdr(msg, typestore.TF_MESSAGE))
+    assert tf_items_cdr(raw) == tf_items(msg)
+    assert tf_items_cdr(raw[:-9]) is None  # truncated
+    assert tf_items_cdr(b"\x01" + raw[1:]) is None  # big-endian: not read here
+    empty = bytes(store.serialize_cdr(tf_msg(), typestore.TF_MESSAGE))
+    assert tf_items_cdr(empty) == []
