@@ -197,3 +197,22 @@ def test_a_panning_camera_is_as_accurate_as_a_fixed_one(tmp_path: Path) -> None:
     assert b.settled_rms_reduced_attitude < 1.5 * a.settled_rms_reduced_attitude
     assert b.settled_rms_body_velocity < 1.5 * a.settled_rms_body_velocity
     assert b.settled_rms_landmark < 1.5 * a.settled_rms_landmark
+
+
+def test_a_time_offset_moves_tf_frames_as_detections(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(reorder, "BLOCK_EVENTS", 50)  # pending frames flushed on the IMU clock
+    cfg = replace(simlogs.CONFIG, detections=replace(RunConfig().detections, time_offset=0.3))
+    _, ref = simlogs.run(_log(tmp_path, SPARSE, "mcap", "lislam"), tmp_path / "r.mcap", cfg)
+    _, got = simlogs.run(_log(tmp_path, SPARSE, "mcap", "tf"), tmp_path / "t.mcap", cfg)
+    _same(got, ref)
+
+
+def test_tf_chosen_by_config_without_tags_says_why(tmp_path: Path) -> None:
+    path = _log(tmp_path, PAN, "mcap", "lislam")  # /tf holds the pan joint only
+    cfg = replace(simlogs.CONFIG, topics=replace(RunConfig().topics, landmarks="/tf"))
+    with pytest.raises(LogError, match="no landmark frame") as info:
+        simlogs.run(path, tmp_path / "o.mcap", cfg)
+    assert "no transform's child frame matches detections.tf_id_patterns" in str(info.value)
+    assert "transforms seen: imu -> camera_pan" in str(info.value)

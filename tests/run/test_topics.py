@@ -168,3 +168,18 @@ def test_tf_of_tags_and_ground_truth_is_one_streamed_topic() -> None:
     r = resolve_topics(t, RunConfig(ground_truth=gt), P, ["/tf"])
     assert (r.landmarks, r.ground_truth_pose) == ("/tf", "/tf")
     assert r.roles() == {"/imu": "imu", "/tf": "landmarks"}  # run.read does both
+
+
+def test_the_ros2_apriltag_node_log() -> None:
+    """What the ROS 2 apriltag_ros node records: tag poses on /tf, pixel corners and
+    homographies in apriltag_msgs, and the camera's CameraInfo."""
+    t = topics(
+        imu=typestore.IMU,
+        tf=typestore.TF_MESSAGE,
+        tf_static=typestore.TF_MESSAGE,
+        detections="apriltag_msgs/msg/AprilTagDetectionArray",
+        camera__camera_info="sensor_msgs/msg/CameraInfo",
+    )
+    r = resolve(t, RunConfig(), ["/tf"])
+    assert r.choices["landmarks"].topic == "/tf"
+    assert "no 3D pose" in r.unusable["/detections"]
