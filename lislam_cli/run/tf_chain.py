@@ -188,7 +188,9 @@ class FrameChains:
         edges = [f"{e.parent}->{e.child}" for e in self.tree]
         if self._edges:
             edges += [f"{e.parent}->{e.child} (/tf)" for e in self._edges.values()]
-        return f"known: {', '.join(edges)}" if edges else "no transform in the log or the config"
+        if not edges:
+            return "no static transform in the log or the config"
+        return f"known: {', '.join(edges)}"
 
     def skip_warnings(self) -> list[str]:
         """One line per dynamic edge that missed detections."""
