@@ -25,6 +25,7 @@ The sections ``frames``, ``detections`` and ``ground_truth`` of the YAML configu
       max_tilt: 75.0                 # [deg] tags tilted more from the line of sight are dropped
       noise: {sigma0: 0.01, d0: 5.0} # [m] detections without a covariance: sigma0 (1 + (d/d0)^2)
       covariances: true              # false: every detection gets the estimator's constant noise
+      tf_id_patterns: ['tag36h11:([0-9]+)', 'tag_([0-9]+)']  # /tf children: landmarks, ids
     ground_truth:
       body_frame: marker             # the frame whose pose the ground truth gives
       world_frame: world             # with body_frame: the /tf transforms used as truth
@@ -48,6 +49,7 @@ from lislam_cli.core.noise import RangeNoise
 from lislam_cli.errors import ConfigError
 from lislam_cli.msgs.detections import VISION_IDS, VISION_POSITIONS, DetectionRules
 from lislam_cli.msgs.pixel_tags import CornerRules, TagSizes
+from lislam_cli.msgs.tf_landmarks import DEFAULT_ID_PATTERNS, TfIdRules, check_patterns
 
 __all__ = [
     "DetectionConfig",
@@ -82,7 +84,8 @@ class FrameConfig:
 
 @dataclass(frozen=True)
 class DetectionConfig:
-    """Time offset of the detections and the id/position rules of ``vision_msgs``."""
+    """Time offset of the detections, the id/position rules of ``vision_msgs``, and
+    which ``/tf`` child frames are landmarks (regular expressions, one group: the id)."""
 
     time_offset: float = 0.0  # [s]
     vision_id: str = "class_id"
@@ -91,6 +94,7 @@ class DetectionConfig:
     camera: PinholeCamera | None = None  # their intrinsics (None: the log's CameraInfo)
     noise: RangeNoise | None = None  # covariances of detections without one (None: none)
     covariances: bool = True  # False: covariances dropped (the estimators' constant noise)
+    tf_id_patterns: tuple[str, ...] = DEFAULT_ID_PATTERNS
 
     @property
     def time_offset_ns(self) -> int:
@@ -99,6 +103,10 @@ class DetectionConfig:
     @property
     def rules(self) -> DetectionRules:
         return DetectionRules(self.vision_id, self.vision_position)
+
+    @property
+    def tf_rules(self) -> TfIdRules:
+        return TfIdRules(self.tf_id_patterns)
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -130,6 +138,8 @@ class DetectionConfig:
                 "distortion_model": "plumb_bob",
                 "distortion": list(cam.distortion),
             }
+        if self.tf_id_patterns != DEFAULT_ID_PATTERNS:  # outputs of default runs unchanged
+            out["tf_id_patterns"] = list(self.tf_id_patterns)
         return out
 
 
@@ -260,7 +270,8 @@ def _corner_rules(data: Mapping[str, Any]) -> CornerRules:
 def parse_detections(data: Mapping[str, Any]) -> DetectionConfig:
     """The ``detections`` section."""
     corner_keys = {"tag_size", "camera", "noise", "covariances", *_CORNER_KEYS.values()}
-    section("detections", data, {"time_offset", "vision_id", "vision_position", *corner_keys})
+    keys = {"time_offset", "vision_id", "vision_position", "tf_id_patterns", *corner_keys}
+    section("detections", data, keys)
     offset = data.get("time_offset", 0.0)
     if (
         isinstance(offset, bool)
@@ -277,6 +288,12 @@ def parse_detections(data: Mapping[str, Any]) -> DetectionConfig:
                 f"config key detections.{key} must be one of {', '.join(allowed)}, got {value!r}"
             )
         values[key] = str(value)
+    patterns: tuple[str, ...] = DEFAULT_ID_PATTERNS
+    if data.get("tf_id_patterns") is not None:
+        given = data["tf_id_patterns"]
+        if not isinstance(given, list):
+            given = [given]
+        patterns = check_patterns("detections.tf_id_patterns", given)
     return DetectionConfig(
         float(offset),
         values["vision_id"],
@@ -285,6 +302,7 @@ def parse_detections(data: Mapping[str, Any]) -> DetectionConfig:
         _camera(data.get("camera")),
         _noise(data.get("noise")),
         _flag("detections.covariances", data.get("covariances", True)),
+        patterns,
     )
 
 

@@ -271,7 +271,8 @@ def detection_msg(kind: str, frame: LandmarkFrame, ros_version: int) -> tuple[st
     """``(type, message as a mapping)`` of a landmark frame in the detection type ``kind``.
 
     Kinds: ``lislam``, ``fiducial``, ``apriltag`` (apriltag_ros for ROS 1, the Isaac ROS
-    type for ROS 2 logs: apriltag_ros has no ROS 2 release with 3D poses) and ``vision``
+    type for ROS 2 logs: the ROS 2 apriltag_ros puts its 3D poses on /tf, ``--detections
+    tf``) and ``vision``
     (the Noetic or the Humble layout; the id in ``class_id`` and in ``id``, the position
     in ``bbox.center`` and ``results[0].pose``). Orientations are the identity (the
     simulator knows none); the mapping is turned into a message by ``msgs.translate.build``.

@@ -138,21 +138,23 @@ def test_inputs_give_frames_their_covariances_in_the_imu_frame() -> None:
     p = np.array([[0.0, 0.0, 4.0], [3.0, 0.0, 4.0]])
     cov = np.array([np.diag([1e-4, 2e-4, 3e-4]), np.eye(3) * 1e-3])
 
-    def inputs(detections: dict[str, object]) -> Inputs:
+    def moved(detections: dict[str, object], frame: LandmarkFrame) -> LandmarkFrame:
         config = RunConfig(detections=parse_detections(detections))
-        return Inputs(config, topics, tree, "imu", Path("log.mcap"))
+        out = Inputs(config, topics, tree, "imu", Path("log.mcap")).landmark_frame(frame)
+        assert out is not None  # a static chain: never skipped
+        return out
 
     given = LandmarkFrame(5, np.array([1, 2]), p, "cam", cov)
     bare = LandmarkFrame(5, np.array([1, 2]), p, "cam")
-    moved = inputs({"noise": {"sigma0": 0.01, "d0": 5.0}}).landmark_frame(given)
-    assert moved.covariances is not None
-    np.testing.assert_allclose(moved.covariances, R @ cov @ R.T, atol=1e-15)
-    modelled = inputs({"noise": {"sigma0": 0.01, "d0": 5.0}}).landmark_frame(bare).covariances
+    noise: dict[str, object] = {"noise": {"sigma0": 0.01, "d0": 5.0}}
+    rotated = moved(noise, given).covariances
+    assert rotated is not None
+    np.testing.assert_allclose(rotated, R @ cov @ R.T, atol=1e-15)
+    modelled = moved(noise, bare).covariances
     assert modelled is not None
     np.testing.assert_allclose(np.diag(modelled[1]), [0.02**2] * 3, rtol=1e-12)  # d = 5 m
-    assert inputs({}).landmark_frame(bare).covariances is None
-    off = inputs({"covariances": False, "noise": {"sigma0": 0.01}})
-    assert off.landmark_frame(given).covariances is None
+    assert moved({}, bare).covariances is None
+    assert moved({"covariances": False, "noise": {"sigma0": 0.01}}, given).covariances is None
 
 
 def test_inspect_says_a_corners_log_needs_a_tag_size(corners_log: Path) -> None:
