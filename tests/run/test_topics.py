@@ -193,4 +193,7 @@ def test_the_ros2_apriltag_node_log() -> None:
     )
     r = resolve(t, RunConfig(), ["/tf"])
     assert r.choices["landmarks"].topic == "/tf"
-    assert "no 3D pose" in r.unusable["/detections"]
+    # the tag transforms win over the corners (they need no tag size); config picks corners
+    assert "tag transforms on /tf" in r.unusable["/detections"]
+    chosen = resolve(t, RunConfig(topics=TopicConfig(landmarks="/detections")), ["/tf"])
+    assert chosen.choices["landmarks"].topic == "/detections"
