@@ -265,6 +265,12 @@ def _smoother_summary(result: RunResult) -> None:
             f"smoother: camera-IMU rotation correction {math.degrees(c.angle):.3f} deg "
             f"(sigma about x, y, z: {sig} deg)"
         )
+    if c.translation_estimated:
+        t = ", ".join(f"{v * 1e3:.1f}" for v in c.translation)
+        sig = ", ".join(f"{v * 1e3:.1f}" for v in c.translation_sigma)
+        typer.echo(
+            f"smoother: camera-IMU translation correction ({t}) mm (sigma {sig} mm, IMU axes)"
+        )
     if c.time_offset_estimated:
         typer.echo(
             f"smoother: detection time offset {c.time_offset * 1e3:.3f} ms "

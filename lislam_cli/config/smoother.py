@@ -39,6 +39,11 @@ class SmootherSettings:
     time_offset_step: float = 0.005  # [s] the first solves are at +-this
     time_offset_solves: int = 8  # at most this many solves to find the offset
     rotation_prior: float = 0.1  # [rad] standard deviation of the rotation correction
+    estimate_translation: bool = False  # a constant camera-IMU translation (correction)
+    translation_prior: float = 0.1  # [m] standard deviation of the translation correction
+    translation_solves: int = 5  # at most this many solves to settle the translation
+    segment_length: float = 120.0  # [s] a longer log is solved in segments of about this
+    segment_overlap: float = 10.0  # [s] each segment is solved this far past its join
 
     def active(self, available: bool) -> bool:
         """Whether a run smooths (``available``: gtsam can be imported)."""
@@ -52,9 +57,10 @@ class SmootherSettings:
 _POSITIVE = (
     "gyro_noise", "accel_noise", "gyro_walk", "accel_walk", "landmark_noise", "robust_width",
     "relative_tolerance", "rotation_prior", "max_time_offset", "time_offset_step",
+    "translation_prior", "segment_length", "segment_overlap",
 )  # fmt: skip
-_FLAGS = ("estimate_rotation", "estimate_time_offset")
-_COUNTS = ("max_iterations", "time_offset_solves")
+_FLAGS = ("estimate_rotation", "estimate_time_offset", "estimate_translation")
+_COUNTS = ("max_iterations", "time_offset_solves", "translation_solves")
 
 
 def _positive(key: str, value: Any) -> float:

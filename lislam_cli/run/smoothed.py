@@ -111,6 +111,9 @@ def metadata(run: SmoothedRun) -> dict[str, str]:
             "smoother_time_offset": repr(c.time_offset),
             "smoother_time_offset_sigma": repr(c.time_offset_sigma),
             "smoother_time_offset_estimated": "true" if c.time_offset_estimated else "false",
+            "smoother_translation": " ".join(repr(float(v)) for v in c.translation),
+            "smoother_translation_sigma": " ".join(repr(float(v)) for v in c.translation_sigma),
+            "smoother_translation_estimated": "true" if c.translation_estimated else "false",
         }
     return out
 

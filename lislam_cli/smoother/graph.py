@@ -27,18 +27,22 @@ from gtsam.symbol_shorthand import B, L, T, V, X
 from numpy.typing import NDArray
 
 from lislam_cli.config.smoother import SmootherSettings
+from lislam_cli.smoother import factors
 from lislam_cli.smoother.problem import SmootherInput
 
 __all__ = [
+    "Anchor",
     "B",
     "Graph",
     "Keyframes",
     "L",
+    "Start",
     "T",
     "V",
     "X",
     "build_graph",
     "keyframes",
+    "mean_frame",
     "midpoints",
     "preintegrate",
     "preintegration_params",
@@ -51,6 +55,20 @@ _GAUGE_SIGMA = 1e-4  # [rad], [m]: yaw and position of the first keyframe
 _TILT_SIGMA = 1.0  # [rad] its tilt (loose: gravity decides)
 _BIAS_PRIOR = (0.5, 0.1)  # [m/s^2], [rad/s] on the first keyframe's bias
 _MAX_BEHIND = 0.2  # cos of the largest angle from the mean direction for the projection
+_HELD_SIGMA = 1e-6  # a state held (a segment's first keyframe, a calibration not estimated)
+
+
+@dataclass(frozen=True, eq=False)
+class Start:
+    """An initial guess: every keyframe's state, the landmarks, the calibration
+    corrections (``rotation`` None: no calibration variable)."""
+
+    poses: list[gtsam.Pose3]
+    vel: Array
+    biases: list[gtsam.imuBias.ConstantBias]
+    landmarks: dict[int, Array]
+    rotation: Array | None
+    translation: Array | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,6 +80,17 @@ class Keyframes:
     det_ids: Ints
     det_y: Array
     det_time: Ints  # (D',) the detection's original frame stamp
+
+    def window(self, start: int, stop: int) -> Keyframes:
+        """Keyframes ``[start, stop)`` and their detections (keyframe 0 is ``start``)."""
+        sel = (self.det_key >= start) & (self.det_key < stop)
+        return Keyframes(
+            stamps=self.stamps[start:stop],
+            det_key=(self.det_key[sel] - start).astype(np.intp),
+            det_ids=self.det_ids[sel],
+            det_y=self.det_y[sel],
+            det_time=self.det_time[sel],
+        )
 
 
 def keyframes(data: SmootherInput, offset_ns: int, margin_ns: int = 0) -> Keyframes:
@@ -148,23 +177,22 @@ class Graph:
     values: gtsam.Values
     keys: Keyframes
     landmark_ids: Ints  # landmark j of the graph has id landmark_ids[j]
-    R0: Array | None  # the projection frame when the rotation is estimated
+    R0: Array | None  # the projection frame when the calibration is estimated
 
 
-def _robust(settings: SmootherSettings, sigmas: Array) -> Any:
-    base = gtsam.noiseModel.Diagonal.Sigmas(sigmas)
-    if settings.robust == "none":
-        return base
-    k = settings.robust_width
-    kernel = (
-        gtsam.noiseModel.mEstimator.Cauchy.Create(k)
-        if settings.robust == "cauchy"
-        else gtsam.noiseModel.mEstimator.Huber.Create(k)
-    )
-    return gtsam.noiseModel.Robust.Create(kernel, base)
+@dataclass(frozen=True, eq=False)
+class Anchor:
+    """A segment's link to the one before (``smoother.segments``): its first keyframe held
+    at the earlier solution, priors on the landmarks and the calibration from it."""
+
+    pose: gtsam.Pose3
+    velocity: Array
+    bias: gtsam.imuBias.ConstantBias
+    landmarks: dict[int, tuple[Array, Array]]  # id: (position, 3x3 covariance)
+    transform: tuple[gtsam.Pose3, Array] | None  # T and its 6x6 covariance
 
 
-def _mean_frame(y: Array) -> Array | None:
+def mean_frame(y: Array) -> Array | None:
     """A rotation whose z axis is the mean detection direction; None when some
     detection is too far from it for a projection."""
     u = y / np.linalg.norm(y, axis=1, keepdims=True)
@@ -188,76 +216,76 @@ def _gauge(R0: Array, gravity: Array) -> Any:
     return gtsam.noiseModel.Gaussian.Information(info)
 
 
+def _first_priors(
+    graph: gtsam.NonlinearFactorGraph,
+    pose: gtsam.Pose3,
+    bias0: gtsam.imuBias.ConstantBias,
+    gravity: Array,
+    anchor: Anchor | None,
+) -> None:
+    """The gauge on the first keyframe, or (a later segment) its state held."""
+    if anchor is None:
+        graph.add(gtsam.PriorFactorPose3(X(0), pose, _gauge(pose.rotation().matrix(), gravity)))
+        sig = gtsam.noiseModel.Diagonal.Sigmas(np.repeat(_BIAS_PRIOR, 3))
+        graph.add(gtsam.PriorFactorConstantBias(B(0), bias0, sig))
+        return
+    held = gtsam.noiseModel.Isotropic.Sigma
+    graph.add(gtsam.PriorFactorPose3(X(0), anchor.pose, held(6, _HELD_SIGMA)))
+    graph.add(gtsam.PriorFactorVector(V(0), anchor.velocity, held(3, _HELD_SIGMA)))
+    graph.add(gtsam.PriorFactorConstantBias(B(0), anchor.bias, held(6, _HELD_SIGMA)))
+
+
 def build_graph(
     data: SmootherInput,
     settings: SmootherSettings,
     keys: Keyframes,
-    poses: list[gtsam.Pose3],
-    velocities: Array,
-    biases: list[gtsam.imuBias.ConstantBias],
-    landmarks: dict[int, Array],
-    rotation: Array | None,
+    start: Start,
+    R0: Array | None,
+    anchor: Anchor | None = None,
 ) -> Graph:
     """The graph and initial values from an initial guess at every keyframe.
 
-    ``rotation`` is the initial camera-IMU rotation correction when it is estimated
-    (``None``: not estimated).
+    ``R0`` (the projection frame, :func:`mean_frame`) is given when the calibration is
+    estimated (``start.rotation`` and ``start.translation`` then its initial value);
+    ``anchor`` links a later segment to the one before.
     """
     params = preintegration_params(settings, data.gravity)
-    pims = preintegrate(data, keys.stamps, params, biases)
+    pims = preintegrate(data, keys.stamps, params, start.biases)
     graph = gtsam.NonlinearFactorGraph()
     values = gtsam.Values()
-    K = len(keys.stamps)
-    for k in range(K):
-        values.insert(X(k), poses[k])
-        values.insert(V(k), np.asarray(velocities[k], dtype=np.float64))
-        values.insert(B(k), biases[k])
+    for k in range(len(keys.stamps)):
+        values.insert(X(k), start.poses[k])
+        values.insert(V(k), np.asarray(start.vel[k], dtype=np.float64))
+        values.insert(B(k), start.biases[k])
     for k, pim in enumerate(pims):
         graph.add(gtsam.CombinedImuFactor(X(k), V(k), X(k + 1), V(k + 1), B(k), B(k + 1), pim))
-    graph.add(
-        gtsam.PriorFactorPose3(X(0), poses[0], _gauge(poses[0].rotation().matrix(), data.gravity))
-    )
-    graph.add(
-        gtsam.PriorFactorConstantBias(
-            B(0), biases[0], gtsam.noiseModel.Diagonal.Sigmas(np.repeat(_BIAS_PRIOR, 3))
-        )
-    )
+    _first_priors(graph, start.poses[0], start.biases[0], data.gravity, anchor)
     ids = np.unique(keys.det_ids)
-    row = {int(i): j for j, i in enumerate(ids.tolist())}
     for j, i in enumerate(ids.tolist()):
-        values.insert(L(j), np.asarray(landmarks[int(i)], dtype=np.float64))
-    R0 = None if rotation is None else _mean_frame(keys.det_y)
-    s = settings.landmark_noise
-    r = np.linalg.norm(keys.det_y, axis=1)
-    if R0 is None or rotation is None:
-        for key, i, y, rj in zip(keys.det_key, keys.det_ids, keys.det_y, r, strict=True):
-            noise = _robust(settings, np.array([s / rj, s / rj, s]))
+        values.insert(L(j), np.asarray(start.landmarks[int(i)], dtype=np.float64))
+        prior = None if anchor is None else anchor.landmarks.get(int(i))
+        if prior is not None:
+            cov = gtsam.noiseModel.Gaussian.Covariance(prior[1])
+            graph.add(gtsam.PriorFactorPoint3(L(j), prior[0], cov))
+    row = np.searchsorted(ids, keys.det_ids).astype(np.intp)
+    calibrated = R0 is not None and start.rotation is not None
+    t_hat = start.translation if calibrated and settings.estimate_translation else None
+    factors.add_detections(graph, settings, keys.det_key, row, keys.det_y,
+                           R0 if calibrated else None, t_hat)  # fmt: skip
+    if calibrated:
+        assert R0 is not None
+        assert start.rotation is not None
+        t0 = np.zeros(3) if start.translation is None else start.translation
+        values.insert(T(0), gtsam.Pose3(gtsam.Rot3(start.rotation @ R0), t0))
+        if anchor is not None and anchor.transform is not None:
+            mean, cov6 = anchor.transform
             graph.add(
-                gtsam.BearingRangeFactor3D(
-                    X(int(key)), L(row[int(i)]), gtsam.Unit3(y), float(rj), noise
-                )
+                gtsam.PriorFactorPose3(T(0), mean, gtsam.noiseModel.Gaussian.Covariance(cov6))
             )
-    else:
-        from gtsam_unstable import ProjectionFactorPPPCal3_S2  # noqa: PLC0415 (only here)
-
-        cal = gtsam.Cal3_S2(1.0, 1.0, 0.0, 0.0, 0.0)
-        ym = keys.det_y @ R0  # rows: R0^T y
-        uv = ym[:, :2] / ym[:, 2:3]
-        sig = s * np.sqrt(1.0 + uv**2) / ym[:, 2:3]
-        range_noise = _robust(settings, np.array([s]))
-        for n in range(len(r)):
-            key, j = X(int(keys.det_key[n])), L(row[int(keys.det_ids[n])])
-            graph.add(
-                ProjectionFactorPPPCal3_S2(uv[n], _robust(settings, sig[n]), key, T(0), j, cal)
-            )
-            graph.add(gtsam.RangeFactor3D(key, j, float(r[n]), range_noise))
-        values.insert(T(0), gtsam.Pose3(gtsam.Rot3(rotation @ R0), np.zeros(3)))
-        rot = settings.rotation_prior
-        graph.add(
-            gtsam.PriorFactorPose3(
-                T(0),
-                gtsam.Pose3(gtsam.Rot3(R0), np.zeros(3)),
-                gtsam.noiseModel.Diagonal.Sigmas(np.array([rot, rot, rot, 1e-6, 1e-6, 1e-6])),
-            )
-        )
-    return Graph(graph, values, keys, ids.astype(np.int64), R0)
+        else:
+            rot = settings.rotation_prior if settings.estimate_rotation else _HELD_SIGMA
+            tr = settings.translation_prior if settings.estimate_translation else _HELD_SIGMA
+            sig = np.array([rot, rot, rot, tr, tr, tr])
+            nominal = gtsam.Pose3(gtsam.Rot3(R0), np.zeros(3))
+            graph.add(gtsam.PriorFactorPose3(T(0), nominal, gtsam.noiseModel.Diagonal.Sigmas(sig)))
+    return Graph(graph, values, keys, ids.astype(np.int64), R0 if calibrated else None)

@@ -1,10 +1,12 @@
-"""The offline batch smoother: the whole log in one Levenberg-Marquardt solve, started
-from the observer's estimate (``docs/smoother.md``).
+"""The offline batch smoother: the whole log in one Levenberg-Marquardt solve (a long log
+in overlapping segments, ``smoother.segments``), started from the observer's estimate
+(``docs/smoother.md``).
 
-With the time offset estimated, the graph is solved at several offsets of the detection
-stamps (the keyframes moved, each solve started from the best so far) and the offset of
-least cost found by successive parabolas (``time_offset_solves``). The camera-IMU
-rotation is a variable of the graph (``smoother.graph``). The result holds the keyframe
+With the time offset estimated, the graph (the first segment's) is solved at several
+offsets of the detection stamps (the keyframes moved, each solve started from the best so
+far) and the offset of least cost found by successive parabolas (``time_offset_solves``).
+The camera-IMU rotation and translation are a variable of the graph (``smoother.graph``;
+one solve in ``smoother.lm``). The result holds the keyframe
 states, the state at every IMU stamp from the first keyframe on (preintegrated from the
 keyframe before it), the map and the calibration with its standard deviations.
 """
@@ -14,7 +16,8 @@ from __future__ import annotations
 import importlib.util
 import logging
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -23,6 +26,7 @@ from numpy.typing import NDArray
 from lislam_cli.config.smoother import SmootherSettings
 from lislam_cli.errors import LislamError
 from lislam_cli.smoother.problem import SmootherInput
+from lislam_cli.smoother.segments import Span, spans
 
 __all__ = ["Calibration", "SmoothResult", "SmootherError", "available", "smooth"]
 
@@ -31,9 +35,6 @@ Ints = NDArray[np.int64]
 
 log = logging.getLogger(__name__)
 
-#: LM also stops when the cost falls by less than this (half a chi-square: nothing
-#: measurable; noise-free logs otherwise creep on in relative steps)
-_ABSOLUTE_TOLERANCE = 1e-3
 _OFFSET_DONE_NS = 100_000  # [ns] a parabola vertex this near a solved offset ends the search
 
 
@@ -62,6 +63,9 @@ class Calibration:
     time_offset_sigma: float
     rotation_estimated: bool
     time_offset_estimated: bool
+    translation: Array = field(default_factory=lambda: np.zeros(3))  # [m] IMU frame
+    translation_sigma: Array = field(default_factory=lambda: np.full(3, np.nan))
+    translation_estimated: bool = False
 
     @property
     def angle(self) -> float:
@@ -97,107 +101,16 @@ class SmoothResult:
     calibration: Calibration
 
 
-@dataclass(frozen=True)
-class _Failure:
-    reason: str
-    iterations: int = 0
-    initial_cost: float = math.nan
-    final_cost: float = math.nan
-
-
-def _failed(f: _Failure | str, data: SmootherInput) -> SmoothResult:
-    f = _Failure(f) if isinstance(f, str) else f
-    reason, it, c0, c1 = f.reason, f.iterations, f.initial_cost, f.final_cost
+def _failed(f: Any, data: SmootherInput) -> SmoothResult:
+    """No result: ``f`` a reason or an ``lm.Failure``."""
+    if isinstance(f, str):
+        reason, it, c0, c1 = f, 0, math.nan, math.nan
+    else:
+        reason, it, c0, c1 = f.reason, f.iterations, f.initial_cost, f.final_cost
     z3, z33, zi = np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0, np.int64)
     cal = Calibration(np.eye(3), np.full(3, np.nan), 0.0, math.nan, False, False)
     return SmoothResult(False, reason, it, c0, c1, 0, len(data.det_ids), zi, z33, z3, z3, z3,
                         z3, zi, z3, zi, z33, z3, z3, z3, cal)  # fmt: skip
-
-
-@dataclass
-class _State:
-    """A solution (or the initial guess) at the keyframes of one offset."""
-
-    poses: list[Any]
-    vel: Array
-    biases: list[Any]
-    landmarks: dict[int, Array]
-    rotation: Array | None
-    cost: float = math.nan
-    initial_cost: float = math.nan
-    iterations: int = 0
-    graph: Any = None
-    values: Any = None
-    R0: Array | None = None
-
-
-def _initial(data: SmootherInput, keys: Any, settings: SmootherSettings) -> _State:
-    """The observer's estimate at each keyframe (the first IMU stamp at or after it); each
-    landmark at the median of its detections seen from there (robust to wrong ids and to
-    a landmark the observer misplaced: a robust kernel would keep such a start)."""
-    import gtsam  # noqa: PLC0415 (the optional dependency, imported when used)
-
-    from lislam_cli.smoother import graph as g  # noqa: PLC0415 (imports gtsam)
-
-    idx = np.minimum(np.searchsorted(data.imu_stamps, keys.stamps), len(data.imu_stamps) - 1)
-    poses = [gtsam.Pose3(gtsam.Rot3(data.est_R[i]), data.est_x[i]) for i in idx]
-    b0 = g.bias(data.accel_bias, data.gyro_bias)
-    world = np.einsum("nij,nj->ni", data.est_R[idx][keys.det_key], keys.det_y)
-    world += data.est_x[idx][keys.det_key]
-    order = np.argsort(keys.det_ids, kind="stable")
-    ids, starts = np.unique(keys.det_ids[order], return_index=True)
-    groups = np.split(world[order], starts[1:])
-    landmarks = {int(i): np.median(w, axis=0) for i, w in zip(ids, groups, strict=True)}
-    rotation = np.eye(3) if settings.estimate_rotation else None
-    return _State(poses, data.est_v[idx], [b0] * len(idx), landmarks, rotation)
-
-
-def _solve(
-    data: SmootherInput, settings: SmootherSettings, keys: Any, init: _State
-) -> _State | _Failure:
-    """One LM solve from ``init``; the solution, or why there is none."""
-    import gtsam  # noqa: PLC0415 (the optional dependency, imported when used)
-
-    from lislam_cli.smoother import graph as g  # noqa: PLC0415 (imports gtsam)
-
-    built = g.build_graph(data, settings, keys, init.poses, init.vel, init.biases,
-                          init.landmarks, init.rotation)  # fmt: skip
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(settings.max_iterations)
-    params.setRelativeErrorTol(settings.relative_tolerance)
-    params.setAbsoluteErrorTol(_ABSOLUTE_TOLERANCE)
-    c0 = float(built.graph.error(built.values))
-    try:
-        opt = gtsam.LevenbergMarquardtOptimizer(built.graph, built.values, params)
-        values = opt.optimize()
-    except RuntimeError as err:
-        return _Failure(f"the linear system is singular ({err})", 0, c0)
-    it, c1 = int(opt.iterations()), float(opt.error())
-    log.info("smoother: cost %.6g -> %.6g in %d iterations", c0, c1, it)
-    if not math.isfinite(c1):
-        return _Failure("the cost is not finite", it, c0, c1)
-    if it >= settings.max_iterations:
-        return _Failure(f"no convergence in {it} iterations (max_iterations)", it, c0, c1)
-    K = len(keys.stamps)
-    landmarks = dict(init.landmarks)
-    for j, i in enumerate(built.landmark_ids.tolist()):
-        landmarks[int(i)] = values.atPoint3(g.L(j))
-    rotation = None
-    if built.R0 is not None:
-        rotation = values.atPose3(g.T(0)).rotation().matrix() @ built.R0.T
-    return _State(
-        poses=[values.atPose3(g.X(k)) for k in range(K)],
-        vel=np.array([values.atVector(g.V(k)) for k in range(K)]),
-        biases=[values.atConstantBias(g.B(k)) for k in range(K)],
-        landmarks=landmarks,
-        rotation=rotation,
-        cost=c1,
-        initial_cost=c0,
-        iterations=it,
-        graph=built.graph,
-        values=values,
-        R0=built.R0,
-    )
 
 
 def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
@@ -206,11 +119,13 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
     With the time offset estimated, the offset minimising the solved cost is found by
     successive parabolas through solves at nearby offsets (each solve started from the
     best one so far); its standard deviation is from the parabola's curvature (the cost
-    is half the chi-square: ``sigma = 1 / sqrt(C'')``).
+    is half the chi-square: ``sigma = 1 / sqrt(C'')``). A long log is solved in segments
+    (``smoother.segments``): the offset is found on the first.
     """
     if not available():
         raise SmootherError("the smoother needs gtsam: pip install '.[smooth]' in the lislam clone")
     from lislam_cli.smoother import graph as g  # noqa: PLC0415 (imports gtsam)
+    from lislam_cli.smoother import lm  # noqa: PLC0415 (imports gtsam)
 
     if len(data.imu_stamps) < 2 or len(data.frame_stamps) < 2:
         return _failed("fewer than two IMU samples or two landmark frames", data)
@@ -218,39 +133,120 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
     keys = g.keyframes(data, 0, margin)
     if len(keys.stamps) < 2:
         return _failed("fewer than two landmark frames inside the IMU span", data)
-    first = _solve(data, settings, keys, _initial(data, keys, settings))
-    if isinstance(first, _Failure):
-        return _failed(first, data)
-    solved: dict[int, _State] = {0: first}
+    calibrated = settings.estimate_rotation or settings.estimate_translation
+    R0 = g.mean_frame(keys.det_y) if calibrated else None
+    parts = spans(keys.stamps, settings.segment_length, settings.segment_overlap)
+    first = parts[0]
+
+    def keys_at(offset: int) -> g.Keyframes:
+        return g.keyframes(data, offset, margin).window(first.start, first.stop)
+
+    head = keys_at(0)
+    state = lm.settle(data, settings, head, lm.initial(data, head, settings), R0)
+    if isinstance(state, lm.Failure):
+        return _failed(state, data)
+    solved: dict[int, lm.State] = {0: state}
     sigma = math.nan
     if settings.estimate_time_offset:
-        found = _search_offset(data, settings, margin, solved)
-        if isinstance(found, _Failure):
+        found = _search_offset(settings, margin, solved, lambda o, s: lm.settle(
+            data, settings, keys_at(o), s, R0))  # fmt: skip
+        if isinstance(found, lm.Failure):
             return _failed(found, data)
         sigma = found
     offset = min(solved, key=lambda o: solved[o].cost)
     best = solved[offset]
+    solves = sum(s.solves for s in solved.values())
+    solved.clear()
     keys = g.keyframes(data, offset, margin)
-    rot_sigma = np.full(3, np.nan)
-    if best.rotation is not None and best.R0 is not None:
-        rot_sigma = _rotation_sigma(best.graph, best.values, best.R0)
+    joined = _join(data, settings, keys, parts, best, R0)
+    if isinstance(joined, lm.Failure):
+        return _failed(joined, data)
+    total, last = joined
+    rot_sigma, tr_sigma = lm.calibration_sigmas(last, R0)
+    s = total.start
     cal = Calibration(
-        rotation=np.eye(3) if best.rotation is None else best.rotation,
-        rotation_sigma=rot_sigma,
+        rotation=np.eye(3) if s.rotation is None else s.rotation,
+        rotation_sigma=rot_sigma if settings.estimate_rotation else np.full(3, np.nan),
         time_offset=offset * 1e-9,
         time_offset_sigma=sigma,
-        rotation_estimated=best.rotation is not None,
+        rotation_estimated=s.rotation is not None and settings.estimate_rotation,
         time_offset_estimated=settings.estimate_time_offset,
+        translation=np.zeros(3) if s.translation is None else s.translation,
+        translation_sigma=tr_sigma if settings.estimate_translation else np.full(3, np.nan),
+        translation_estimated=s.translation is not None and settings.estimate_translation,
     )
-    return _result(data, settings, keys, best, cal, len(solved))
+    return _result(data, settings, keys, total, cal, solves + total.solves - best.solves)
+
+
+def _join(
+    data: SmootherInput,
+    settings: SmootherSettings,
+    keys: Any,
+    parts: list[Span],
+    first: Any,
+    R0: Array | None,
+) -> Any:
+    """Every segment after the first solved from its link to the one before; the joined
+    state (costs and solves summed) and the last segment's (for the calibration's
+    marginals), or a failure."""
+    from lislam_cli.smoother import graph as g  # noqa: PLC0415 (imports gtsam)
+    from lislam_cli.smoother import lm  # noqa: PLC0415 (imports gtsam)
+
+    prev, span = first, parts[0]
+    poses, vel, biases = list(prev.start.poses), [prev.start.vel], list(prev.start.biases)
+    landmarks = dict(prev.start.landmarks)
+    cost, c0, it, solves = prev.cost, prev.initial_cost, prev.iterations, prev.solves
+    keep = span.keep - span.start
+    del poses[keep:], biases[keep:]
+    vel[0] = vel[0][:keep]
+    for nxt in parts[1:]:
+        win = keys.window(nxt.start, nxt.stop)
+        link = lm.anchor(prev, nxt.start - span.start, np.unique(win.det_ids), R0)
+        if link is None:
+            return lm.Failure(f"singular marginals at the join at keyframe {nxt.start}")
+        prev = prev.light()  # its graph no longer needed
+        init = lm.initial(data, win, settings)
+        over = span.stop - nxt.start  # keyframes both segments solve
+        p = prev.start
+        start = g.Start(
+            poses=[*p.poses[nxt.start - span.start :], *init.start.poses[over:]],
+            vel=np.concatenate([p.vel[nxt.start - span.start :], init.start.vel[over:]]),
+            biases=[*p.biases[nxt.start - span.start :], *init.start.biases[over:]],
+            landmarks=init.start.landmarks | {i: landmarks[i] for i in init.start.landmarks
+                                              if i in landmarks},
+            rotation=p.rotation,
+            translation=p.translation,
+        )  # fmt: skip
+        state = lm.settle(data, settings, win, lm.State(start), R0, link)
+        if isinstance(state, lm.Failure):
+            return state
+        keep = nxt.keep - nxt.start
+        s = state.start
+        poses += s.poses[:keep]
+        biases += s.biases[:keep]
+        vel.append(s.vel[:keep])
+        landmarks |= s.landmarks
+        cost, c0 = cost + state.cost, c0 + state.initial_cost
+        it, solves = it + state.iterations, solves + state.solves
+        prev, span = state, nxt
+    p = prev.start
+    total = lm.State(
+        g.Start(poses, np.concatenate(vel), biases, landmarks, p.rotation, p.translation),
+        cost, c0, it, solves,
+    )  # fmt: skip
+    return total, prev
 
 
 def _search_offset(
-    data: SmootherInput, settings: SmootherSettings, margin: int, solved: dict[int, _State]
-) -> float | _Failure:
+    settings: SmootherSettings,
+    margin: int,
+    solved: dict[int, Any],
+    solve_at: Callable[[int, Any], Any],
+) -> Any:
     """Solves at more offsets into ``solved`` until the parabola's vertex settles; the
-    offset's standard deviation [s] (or why the search failed)."""
-    from lislam_cli.smoother import graph as g  # noqa: PLC0415 (imports gtsam)
+    offset's standard deviation [s] (or why the search failed). ``solve_at(offset,
+    start)``: a solve (``lm.State``) or a ``lm.Failure``."""
+    from lislam_cli.smoother import lm  # noqa: PLC0415 (imports gtsam)
 
     h = round(settings.time_offset_step * 1e9)
     todo = [h, -h]
@@ -273,38 +269,30 @@ def _search_offset(
                 break
         if abs(offset) > margin:
             last = solved[min(solved, key=lambda o: solved[o].cost)]
-            return _Failure(
+            return lm.Failure(
                 f"the time offset left +-{settings.max_time_offset} s (max_time_offset)",
                 last.iterations, last.initial_cost, last.cost,
             )  # fmt: skip
-        start = solved[min(solved, key=lambda o: solved[o].cost)]
-        state = _solve(data, settings, g.keyframes(data, offset, margin), start)
-        if isinstance(state, _Failure):
+        best_offset = min(solved, key=lambda o: solved[o].cost)
+        state = solve_at(offset, solved[best_offset])
+        if isinstance(state, lm.Failure):
             return state
         solved[offset] = state
+        keep = min(solved, key=lambda o: solved[o].cost)
+        for o, s in list(solved.items()):  # only the best keeps its graph (the marginals)
+            if o != keep:
+                solved[o] = s.light()
     near = sorted(solved, key=lambda o: solved[o].cost)[:3]
     a = float(np.polyfit(np.array(near, dtype=np.float64) * 1e-9,
                          [solved[o].cost for o in near], 2)[0])  # fmt: skip
     return 1.0 / math.sqrt(2.0 * a) if a > 0.0 else math.nan
 
 
-def _rotation_sigma(graph: Any, values: Any, R0: Array) -> Array:
-    import gtsam  # noqa: PLC0415 (the optional dependency, imported when used)
-
-    from lislam_cli.smoother.graph import T  # noqa: PLC0415 (imports gtsam)
-
-    try:
-        cov = np.asarray(gtsam.Marginals(graph, values).marginalCovariance(T(0)))[:3, :3]
-    except RuntimeError:
-        return np.full(3, np.nan)
-    return np.asarray(np.sqrt(np.clip(np.diag(R0 @ cov @ R0.T), 0.0, None)), dtype=np.float64)
-
-
 def _result(
     data: SmootherInput,
     settings: SmootherSettings,
     keys: Any,
-    best: _State,
+    best: Any,
     cal: Calibration,
     solves: int,
 ) -> SmoothResult:
@@ -315,7 +303,8 @@ def _result(
         preintegration_params,
     )
 
-    poses, vel, biases, landmarks = best.poses, best.vel, best.biases, best.landmarks
+    st = best.start
+    poses, vel, biases, landmarks = st.poses, st.vel, st.biases, st.landmarks
     gyro, accel = midpoints(data)
     params = preintegration_params(settings, data.gravity)
     t = data.imu_stamps

@@ -1,0 +1,93 @@
+"""The smoother's detection factors (GTSAM, all C++) and their noise, in one place.
+
+A detection ``y`` (IMU frame, the configured extrinsic applied) of landmark ``L`` from the
+pose ``X`` is modelled as ``X^-1 L = C y + t``: ``C`` and ``t`` are the camera-IMU rotation
+and translation corrections (identity and zero when not estimated).
+
+* Neither estimated: ``BearingRangeFactor3D(X, L)`` with sigmas ``(s/r, s/r, s)`` (isotropic
+  ``s`` to first order).
+* With the calibration (one transform ``T = (C R0, t)``, ``R0`` a frame whose z axis is the
+  mean detection direction): ``ProjectionFactorPPP(X, T, L)`` on the normalised coordinates
+  of ``R0^T y`` (sigmas ``s sqrt(1 + u^2) / z``) and a range factor: from the IMU origin
+  (``RangeFactor3D``) or, with the translation estimated, from the point ``t_hat`` of the
+  IMU frame (``RangeFactorWithTransform3D``: GTSAM has no range factor with the transform
+  as a variable, so ``t_hat`` is the translation of the previous solve; the solves repeat
+  until it settles, ``smoother.solve``).
+
+Each factor has the configured robust kernel. :func:`sigmas` is the one place a
+detection's noise is made (a per-detection covariance would enter there).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import L, T, X
+from numpy.typing import NDArray
+
+from lislam_cli.config.smoother import SmootherSettings
+
+__all__ = ["add_detections", "robust", "sigmas"]
+
+Array = NDArray[np.float64]
+
+
+def sigmas(settings: SmootherSettings, y: Array) -> Array:
+    """Per-axis standard deviations [m] of every detection ``y`` (rows, IMU frame)."""
+    return np.full((len(y), 3), settings.landmark_noise, dtype=np.float64)
+
+
+def robust(settings: SmootherSettings, sig: Array) -> Any:
+    """A diagonal noise model of ``sig`` with the configured robust kernel."""
+    base = gtsam.noiseModel.Diagonal.Sigmas(np.asarray(sig, dtype=np.float64))
+    if settings.robust == "none":
+        return base
+    k = settings.robust_width
+    kernel = (
+        gtsam.noiseModel.mEstimator.Cauchy.Create(k)
+        if settings.robust == "cauchy"
+        else gtsam.noiseModel.mEstimator.Huber.Create(k)
+    )
+    return gtsam.noiseModel.Robust.Create(kernel, base)
+
+
+def add_detections(
+    graph: gtsam.NonlinearFactorGraph,
+    settings: SmootherSettings,
+    key: NDArray[np.intp],
+    landmark: NDArray[np.intp],
+    y: Array,
+    R0: Array | None,
+    translation: Array | None,
+) -> None:
+    """One factor (two with the calibration) per detection ``y[n]`` of landmark
+    ``L(landmark[n])`` from ``X(key[n])``; ``R0`` None: no calibration variable;
+    ``translation``: the range factors' ``t_hat`` (None: from the IMU origin)."""
+    s = sigmas(settings, y)
+    r = np.linalg.norm(y, axis=1)
+    if R0 is None:
+        for n in range(len(r)):
+            noise = robust(settings, np.array([s[n, 0] / r[n], s[n, 1] / r[n], s[n, 2]]))
+            graph.add(
+                gtsam.BearingRangeFactor3D(
+                    X(int(key[n])), L(int(landmark[n])), gtsam.Unit3(y[n]), float(r[n]), noise
+                )
+            )
+        return
+    from gtsam_unstable import ProjectionFactorPPPCal3_S2  # noqa: PLC0415 (only here)
+
+    cal = gtsam.Cal3_S2(1.0, 1.0, 0.0, 0.0, 0.0)
+    ym = y @ R0  # rows: R0^T y
+    uv = ym[:, :2] / ym[:, 2:3]
+    sig = s[:, :2] * np.sqrt(1.0 + uv**2) / ym[:, 2:3]  # s isotropic: any frame's axes
+    lever = None if translation is None else gtsam.Pose3(gtsam.Rot3(), translation)
+    for n in range(len(r)):
+        kx, kl = X(int(key[n])), L(int(landmark[n]))
+        graph.add(ProjectionFactorPPPCal3_S2(uv[n], robust(settings, sig[n]), kx, T(0), kl, cal))
+        range_noise = robust(settings, s[n, 2:3])
+        if lever is None:
+            graph.add(gtsam.RangeFactor3D(kx, kl, float(r[n]), range_noise))
+        else:
+            graph.add(gtsam.RangeFactorWithTransform3D(kx, kl, float(r[n]), range_noise, lever))

@@ -1,0 +1,207 @@
+"""One Levenberg-Marquardt solve of the smoother's graph (GTSAM), its start and what a
+later segment takes from it (``smoother.solve`` runs these; ``docs/smoother.md``).
+
+* :func:`initial`: the observer's estimate at each keyframe, each landmark at the median
+  of its detections seen from there;
+* :func:`solve`: one LM solve from a start; with the translation estimated the range
+  factors use the start's translation, so :func:`settle` re-solves until the solved
+  translation is the one the range factors used (within ``_SETTLED_M``);
+* :func:`anchor`: the link of the next segment to a solution (held state, marginal priors
+  on the landmarks and the calibration); :func:`calibration_sigmas`: the calibration's
+  marginal standard deviations.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from lislam_cli.config.smoother import SmootherSettings
+from lislam_cli.smoother import graph as g
+from lislam_cli.smoother.problem import SmootherInput
+
+__all__ = ["Failure", "State", "anchor", "calibration_sigmas", "initial", "settle", "solve"]
+
+Array = NDArray[np.float64]
+
+log = logging.getLogger(__name__)
+
+#: LM also stops when the cost falls by less than this (half a chi-square: nothing
+#: measurable; noise-free logs otherwise creep on in relative steps)
+_ABSOLUTE_TOLERANCE = 1e-3
+_SETTLED_M = 1e-4  # [m] the translation has settled when a solve moves it less than this
+
+
+@dataclass(frozen=True)
+class Failure:
+    """Why a solve has no solution."""
+
+    reason: str
+    iterations: int = 0
+    initial_cost: float = math.nan
+    final_cost: float = math.nan
+
+
+@dataclass(frozen=True, eq=False)
+class State:
+    """A solution (or a start) at the keyframes of one offset; ``graph``/``values``: the
+    solved graph (for marginals; dropped when no longer needed)."""
+
+    start: g.Start
+    cost: float = math.nan
+    initial_cost: float = math.nan
+    iterations: int = 0
+    solves: int = 0  # the solves that made it
+    graph: Any = None
+    values: Any = None
+    landmark_ids: NDArray[np.int64] | None = None  # L(j) of the graph is landmark_ids[j]
+
+    def light(self) -> State:
+        """The same without its graph (the memory back)."""
+        return replace(self, graph=None, values=None)
+
+
+def initial(data: SmootherInput, keys: g.Keyframes, settings: SmootherSettings) -> State:
+    """The observer's estimate at each keyframe (the first IMU stamp at or after it); each
+    landmark at the median of its detections seen from there (robust to wrong ids and to
+    a landmark the observer misplaced: a robust kernel would keep such a start)."""
+    idx = np.minimum(np.searchsorted(data.imu_stamps, keys.stamps), len(data.imu_stamps) - 1)
+    poses = [gtsam.Pose3(gtsam.Rot3(data.est_R[i]), data.est_x[i]) for i in idx]
+    b0 = g.bias(data.accel_bias, data.gyro_bias)
+    world = np.einsum("nij,nj->ni", data.est_R[idx][keys.det_key], keys.det_y)
+    world += data.est_x[idx][keys.det_key]
+    order = np.argsort(keys.det_ids, kind="stable")
+    ids, starts = np.unique(keys.det_ids[order], return_index=True)
+    groups = np.split(world[order], starts[1:])
+    landmarks = {int(i): np.median(w, axis=0) for i, w in zip(ids, groups, strict=True)}
+    calibrated = settings.estimate_rotation or settings.estimate_translation
+    rotation = np.eye(3) if calibrated else None
+    translation = np.zeros(3) if calibrated else None
+    start = g.Start(poses, data.est_v[idx], [b0] * len(idx), landmarks, rotation, translation)
+    return State(start)
+
+
+def solve(
+    data: SmootherInput,
+    settings: SmootherSettings,
+    keys: g.Keyframes,
+    init: State,
+    R0: Array | None,
+    link: g.Anchor | None = None,
+) -> State | Failure:
+    """One LM solve from ``init``; the solution, or why there is none."""
+    built = g.build_graph(data, settings, keys, init.start, R0, link)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(settings.max_iterations)
+    params.setRelativeErrorTol(settings.relative_tolerance)
+    params.setAbsoluteErrorTol(_ABSOLUTE_TOLERANCE)
+    c0 = float(built.graph.error(built.values))
+    try:
+        opt = gtsam.LevenbergMarquardtOptimizer(built.graph, built.values, params)
+        values = opt.optimize()
+    except RuntimeError as err:
+        return Failure(f"the linear system is singular ({err})", 0, c0)
+    it, c1 = int(opt.iterations()), float(opt.error())
+    del opt
+    log.info("smoother: cost %.6g -> %.6g in %d iterations", c0, c1, it)
+    if not math.isfinite(c1):
+        return Failure("the cost is not finite", it, c0, c1)
+    if it >= settings.max_iterations:
+        return Failure(f"no convergence in {it} iterations (max_iterations)", it, c0, c1)
+    K = len(keys.stamps)
+    landmarks = dict(init.start.landmarks)
+    for j, i in enumerate(built.landmark_ids.tolist()):
+        landmarks[int(i)] = values.atPoint3(g.L(j))
+    rotation = translation = None
+    if built.R0 is not None:
+        tf = values.atPose3(g.T(0))
+        rotation = tf.rotation().matrix() @ built.R0.T
+        translation = np.asarray(tf.translation(), dtype=np.float64)
+    start = g.Start(
+        poses=[values.atPose3(g.X(k)) for k in range(K)],
+        vel=np.array([values.atVector(g.V(k)) for k in range(K)]),
+        biases=[values.atConstantBias(g.B(k)) for k in range(K)],
+        landmarks=landmarks,
+        rotation=rotation,
+        translation=translation,
+    )
+    return State(start, c1, c0, it, 1, built.graph, values, built.landmark_ids)
+
+
+def settle(
+    data: SmootherInput,
+    settings: SmootherSettings,
+    keys: g.Keyframes,
+    init: State,
+    R0: Array | None,
+    link: g.Anchor | None = None,
+) -> State | Failure:
+    """:func:`solve`, repeated (up to ``translation_solves``) while the solved translation
+    moves from the one the range factors used."""
+    state = solve(data, settings, keys, init, R0, link)
+    used = init.start.translation
+    count = 1
+    while (
+        isinstance(state, State)
+        and settings.estimate_translation
+        and state.start.translation is not None
+        and used is not None
+        and float(np.linalg.norm(state.start.translation - used)) > _SETTLED_M
+        and count < settings.translation_solves
+    ):
+        used = state.start.translation
+        state = solve(data, settings, keys, state.light(), R0, link)
+        count += 1
+    return replace(state, solves=count) if isinstance(state, State) else state
+
+
+def _marginals(state: State) -> Any:
+    try:
+        return gtsam.Marginals(state.graph, state.values)
+    except RuntimeError:
+        return None
+
+
+def calibration_sigmas(state: State, R0: Array | None) -> tuple[Array, Array]:
+    """Marginal standard deviations [rad], [m] of the rotation and translation
+    corrections, about the IMU axes (NaN without them or when singular)."""
+    nan = np.full(3, np.nan)
+    if R0 is None or state.graph is None or state.start.rotation is None:
+        return nan, nan
+    m = _marginals(state)
+    if m is None:
+        return nan, nan
+    cov = np.asarray(m.marginalCovariance(g.T(0)))
+    Rt = state.start.rotation @ R0  # the transform's frame (its tangent's axes)
+    rot = np.sqrt(np.clip(np.diag(R0 @ cov[:3, :3] @ R0.T), 0.0, None))
+    tr = np.sqrt(np.clip(np.diag(Rt @ cov[3:, 3:] @ Rt.T), 0.0, None))
+    return np.asarray(rot, dtype=np.float64), np.asarray(tr, dtype=np.float64)
+
+
+def anchor(state: State, at: int, ids: NDArray[np.int64], R0: Array | None) -> g.Anchor | None:
+    """The next segment's link: keyframe ``at`` of ``state`` held, marginal priors on the
+    landmarks ``ids`` (those the next segment sees) and on the calibration; None when
+    the marginals are singular."""
+    m = _marginals(state)
+    if m is None:
+        return None
+    s = state.start
+    graph_ids = np.zeros(0, np.int64) if state.landmark_ids is None else state.landmark_ids
+    row = {int(i): j for j, i in enumerate(graph_ids.tolist())}
+    lms = {}
+    for i in ids.tolist():
+        j = row.get(int(i))
+        if j is not None:
+            cov = np.asarray(m.marginalCovariance(g.L(j)), dtype=np.float64)
+            lms[int(i)] = (np.asarray(s.landmarks[int(i)], dtype=np.float64), cov)
+    tf = None
+    if R0 is not None and s.rotation is not None:
+        t = np.zeros(3) if s.translation is None else s.translation
+        tf = (gtsam.Pose3(gtsam.Rot3(s.rotation @ R0), t), np.asarray(m.marginalCovariance(g.T(0))))
+    return g.Anchor(s.poses[at], np.asarray(s.vel[at]), s.biases[at], lms, tf)
