@@ -1,19 +1,18 @@
 """The smoother's factor graph (GTSAM): keyframes at the detection frames, IMU
-preintegration between them, one factor per detection, a 4-DoF gauge prior.
+preintegration between them, one factor per detection, a 4-DoF gauge prior (or a later
+segment's link).
 
 Variables: the pose ``X_k``, velocity ``V_k`` and IMU bias ``B_k`` of keyframe ``k`` (every
-landmark frame), the landmarks ``L_j``, and — when the camera-IMU rotation is estimated — one
-transform ``T``. Factors (all C++):
+landmark frame), the landmarks ``L_j``, and — when the camera-IMU rotation or translation
+is estimated — one transform ``T``. Factors (all C++):
 
 * ``CombinedImuFactor`` between consecutive keyframes (biases with random walk); over each
   IMU interval the mean of its two samples (:func:`midpoints`), split at keyframe stamps;
-* a detection ``y`` (IMU frame) of landmark ``j`` at keyframe ``k``: ``BearingRangeFactor3D``
-  with sigmas ``(s/r, s/r, s)`` (isotropic ``s`` to first order); with the rotation
-  estimated, a ``ProjectionFactorPPP`` (pose, transform, point; normalised coordinates in a
-  frame ``R_0`` whose z axis is the mean detection direction) and a ``RangeFactor3D``; each
-  with the configured robust kernel;
+* one or two per detection (``smoother.factors``), with the configured robust kernel;
 * on the first keyframe: a pose prior tight in yaw (about gravity) and position, loose in
-  tilt (the problem's gauge), loose priors on its bias; a loose prior on ``T``.
+  tilt (the problem's gauge), loose priors on its bias; a loose prior on ``T``. A later
+  segment (``smoother.segments``) instead holds its first keyframe's state at the earlier
+  segment's solution and has priors on the landmarks and ``T`` from it (:class:`Anchor`).
 """
 
 from __future__ import annotations
