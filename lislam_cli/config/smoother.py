@@ -41,7 +41,7 @@ class SmootherSettings:
     rotation_prior: float = 0.1  # [rad] standard deviation of the rotation correction
     estimate_translation: bool = False  # a constant camera-IMU translation (correction)
     translation_prior: float = 0.1  # [m] standard deviation of the translation correction
-    translation_solves: int = 5  # at most this many solves to settle the translation
+    translation_solves: int = 24  # at most this many solves to find the translation
     segment_length: float = 120.0  # [s] a longer log is solved in segments of about this
     segment_overlap: float = 10.0  # [s] each segment is solved this far past its join
 

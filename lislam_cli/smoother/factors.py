@@ -9,10 +9,10 @@ and translation corrections (identity and zero when not estimated).
 * With the calibration (one transform ``T = (C R0, t)``, ``R0`` a frame whose z axis is the
   mean detection direction): ``ProjectionFactorPPP(X, T, L)`` on the normalised coordinates
   of ``R0^T y`` (sigmas ``s sqrt(1 + u^2) / z``) and a range factor: from the IMU origin
-  (``RangeFactor3D``) or, with the translation estimated, from the point ``t_hat`` of the
+  (``RangeFactor3D``) or, with the translation estimated, from the point ``t`` of the
   IMU frame (``RangeFactorWithTransform3D``: GTSAM has no range factor with the transform
-  as a variable, so ``t_hat`` is the translation of the previous solve; the solves repeat
-  until it settles, ``smoother.solve``).
+  as a variable, so ``t`` is held in a solve and found by solves at several,
+  ``smoother.translation``).
 
 Each factor has the configured robust kernel. :func:`sigmas` is the one place a
 detection's noise is made (a per-detection covariance would enter there).
@@ -64,7 +64,7 @@ def add_detections(
 ) -> None:
     """One factor (two with the calibration) per detection ``y[n]`` of landmark
     ``L(landmark[n])`` from ``X(key[n])``; ``R0`` None: no calibration variable;
-    ``translation``: the range factors' ``t_hat`` (None: from the IMU origin)."""
+    ``translation``: the range factors' ``t`` (None: from the IMU origin)."""
     s = sigmas(settings, y)
     r = np.linalg.norm(y, axis=1)
     if R0 is None:

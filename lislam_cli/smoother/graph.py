@@ -245,8 +245,10 @@ def build_graph(
     """The graph and initial values from an initial guess at every keyframe.
 
     ``R0`` (the projection frame, :func:`mean_frame`) is given when the calibration is
-    estimated (``start.rotation`` and ``start.translation`` then its initial value);
-    ``anchor`` links a later segment to the one before.
+    estimated (``start.rotation`` then its initial value; ``start.translation`` is held:
+    GTSAM has no range factor with the translation as a variable, so it is found by
+    solves at several, ``smoother.translation``); ``anchor`` links a later segment to the
+    one before.
     """
     params = preintegration_params(settings, data.gravity)
     pims = preintegrate(data, keys.stamps, params, start.biases)
@@ -283,8 +285,8 @@ def build_graph(
             )
         else:
             rot = settings.rotation_prior if settings.estimate_rotation else _HELD_SIGMA
-            tr = settings.translation_prior if settings.estimate_translation else _HELD_SIGMA
+            tr = _HELD_SIGMA  # the translation is held: found by solves at several (lm.py)
             sig = np.array([rot, rot, rot, tr, tr, tr])
-            nominal = gtsam.Pose3(gtsam.Rot3(R0), np.zeros(3))
+            nominal = gtsam.Pose3(gtsam.Rot3(R0), t0)
             graph.add(gtsam.PriorFactorPose3(T(0), nominal, gtsam.noiseModel.Diagonal.Sigmas(sig)))
     return Graph(graph, values, keys, ids.astype(np.int64), R0 if calibrated else None)

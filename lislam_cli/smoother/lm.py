@@ -3,12 +3,11 @@ later segment takes from it (``smoother.solve`` runs these; ``docs/smoother.md``
 
 * :func:`initial`: the observer's estimate at each keyframe, each landmark at the median
   of its detections seen from there;
-* :func:`solve`: one LM solve from a start; with the translation estimated the range
-  factors use the start's translation, so :func:`settle` re-solves until the solved
-  translation is the one the range factors used (within ``_SETTLED_M``);
+* :func:`solve`: one LM solve from a start (the translation held at the start's:
+  ``smoother.translation`` finds it);
 * :func:`anchor`: the link of the next segment to a solution (held state, marginal priors
-  on the landmarks and the calibration); :func:`calibration_sigmas`: the calibration's
-  marginal standard deviations.
+  on the landmarks and the calibration); :func:`rotation_sigma`: the rotation's marginal
+  standard deviations.
 """
 
 from __future__ import annotations
@@ -26,7 +25,7 @@ from lislam_cli.config.smoother import SmootherSettings
 from lislam_cli.smoother import graph as g
 from lislam_cli.smoother.problem import SmootherInput
 
-__all__ = ["Failure", "State", "anchor", "calibration_sigmas", "initial", "settle", "solve"]
+__all__ = ["Failure", "State", "anchor", "initial", "rotation_sigma", "solve"]
 
 Array = NDArray[np.float64]
 
@@ -35,7 +34,6 @@ log = logging.getLogger(__name__)
 #: LM also stops when the cost falls by less than this (half a chi-square: nothing
 #: measurable; noise-free logs otherwise creep on in relative steps)
 _ABSOLUTE_TOLERANCE = 1e-3
-_SETTLED_M = 1e-4  # [m] the translation has settled when a solve moves it less than this
 
 
 @dataclass(frozen=True)
@@ -134,33 +132,6 @@ def solve(
     return State(start, c1, c0, it, 1, built.graph, values, built.landmark_ids)
 
 
-def settle(
-    data: SmootherInput,
-    settings: SmootherSettings,
-    keys: g.Keyframes,
-    init: State,
-    R0: Array | None,
-    link: g.Anchor | None = None,
-) -> State | Failure:
-    """:func:`solve`, repeated (up to ``translation_solves``) while the solved translation
-    moves from the one the range factors used."""
-    state = solve(data, settings, keys, init, R0, link)
-    used = init.start.translation
-    count = 1
-    while (
-        isinstance(state, State)
-        and settings.estimate_translation
-        and state.start.translation is not None
-        and used is not None
-        and float(np.linalg.norm(state.start.translation - used)) > _SETTLED_M
-        and count < settings.translation_solves
-    ):
-        used = state.start.translation
-        state = solve(data, settings, keys, state.light(), R0, link)
-        count += 1
-    return replace(state, solves=count) if isinstance(state, State) else state
-
-
 def _marginals(state: State) -> Any:
     try:
         return gtsam.Marginals(state.graph, state.values)
@@ -168,20 +139,17 @@ def _marginals(state: State) -> Any:
         return None
 
 
-def calibration_sigmas(state: State, R0: Array | None) -> tuple[Array, Array]:
-    """Marginal standard deviations [rad], [m] of the rotation and translation
-    corrections, about the IMU axes (NaN without them or when singular)."""
+def rotation_sigma(state: State, R0: Array | None) -> Array:
+    """Marginal standard deviations [rad] of the rotation correction about the IMU axes
+    (NaN without it or when singular)."""
     nan = np.full(3, np.nan)
     if R0 is None or state.graph is None or state.start.rotation is None:
-        return nan, nan
+        return nan
     m = _marginals(state)
     if m is None:
-        return nan, nan
-    cov = np.asarray(m.marginalCovariance(g.T(0)))
-    Rt = state.start.rotation @ R0  # the transform's frame (its tangent's axes)
-    rot = np.sqrt(np.clip(np.diag(R0 @ cov[:3, :3] @ R0.T), 0.0, None))
-    tr = np.sqrt(np.clip(np.diag(Rt @ cov[3:, 3:] @ Rt.T), 0.0, None))
-    return np.asarray(rot, dtype=np.float64), np.asarray(tr, dtype=np.float64)
+        return nan
+    cov = np.asarray(m.marginalCovariance(g.T(0)))[:3, :3]
+    return np.asarray(np.sqrt(np.clip(np.diag(R0 @ cov @ R0.T), 0.0, None)), dtype=np.float64)
 
 
 def anchor(state: State, at: int, ids: NDArray[np.int64], R0: Array | None) -> g.Anchor | None:

@@ -138,31 +138,16 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
     parts = spans(keys.stamps, settings.segment_length, settings.segment_overlap)
     first = parts[0]
 
-    def keys_at(offset: int) -> g.Keyframes:
-        return g.keyframes(data, offset, margin).window(first.start, first.stop)
-
-    head = keys_at(0)
-    state = lm.settle(data, settings, head, lm.initial(data, head, settings), R0)
-    if isinstance(state, lm.Failure):
-        return _failed(state, data)
-    solved: dict[int, lm.State] = {0: state}
-    sigma = math.nan
-    if settings.estimate_time_offset:
-        found = _search_offset(settings, margin, solved, lambda o, s: lm.settle(
-            data, settings, keys_at(o), s, R0))  # fmt: skip
-        if isinstance(found, lm.Failure):
-            return _failed(found, data)
-        sigma = found
-    offset = min(solved, key=lambda o: solved[o].cost)
-    best = solved[offset]
-    solves = sum(s.solves for s in solved.values())
-    solved.clear()
+    head = _first_segment(data, settings, margin, first, R0)
+    if isinstance(head, lm.Failure):
+        return _failed(head, data)
+    best, offset, sigma, tr_sigma, solves = head
     keys = g.keyframes(data, offset, margin)
     joined = _join(data, settings, keys, parts, best, R0)
     if isinstance(joined, lm.Failure):
         return _failed(joined, data)
     total, last = joined
-    rot_sigma, tr_sigma = lm.calibration_sigmas(last, R0)
+    rot_sigma = lm.rotation_sigma(last, R0)
     s = total.start
     cal = Calibration(
         rotation=np.eye(3) if s.rotation is None else s.rotation,
@@ -172,10 +157,46 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
         rotation_estimated=s.rotation is not None and settings.estimate_rotation,
         time_offset_estimated=settings.estimate_time_offset,
         translation=np.zeros(3) if s.translation is None else s.translation,
-        translation_sigma=tr_sigma if settings.estimate_translation else np.full(3, np.nan),
+        translation_sigma=tr_sigma,
         translation_estimated=s.translation is not None and settings.estimate_translation,
     )
     return _result(data, settings, keys, total, cal, solves + total.solves - best.solves)
+
+
+def _first_segment(
+    data: SmootherInput, settings: SmootherSettings, margin: int, first: Span, R0: Array | None
+) -> Any:
+    """The first segment solved, the translation and the time offset found on it: the
+    best solve, the offset [ns], its sigma [s], the translation's sigmas [m] and the
+    solves made; or a failure."""
+    from lislam_cli.smoother import graph as g  # noqa: PLC0415 (imports gtsam)
+    from lislam_cli.smoother import lm  # noqa: PLC0415 (imports gtsam)
+    from lislam_cli.smoother.translation import profile  # noqa: PLC0415 (imports gtsam)
+
+    def keys_at(offset: int) -> g.Keyframes:
+        return g.keyframes(data, offset, margin).window(first.start, first.stop)
+
+    head = keys_at(0)
+    state = lm.solve(data, settings, head, lm.initial(data, head, settings), R0)
+    if isinstance(state, lm.Failure):
+        return state
+    tr_sigma = np.full(3, np.nan)
+    if settings.estimate_translation and R0 is not None:
+        found_t = profile(settings, state, lambda s: lm.solve(data, settings, head, s, R0))
+        if isinstance(found_t, lm.Failure):
+            return found_t
+        state, tr_sigma = found_t
+    solved: dict[int, lm.State] = {0: state}
+    sigma = math.nan
+    if settings.estimate_time_offset:
+        found = _search_offset(settings, margin, solved, lambda o, s: lm.solve(
+            data, settings, keys_at(o), s, R0))  # fmt: skip
+        if isinstance(found, lm.Failure):
+            return found
+        sigma = found
+    offset = min(solved, key=lambda o: solved[o].cost)
+    solves = sum(s.solves for s in solved.values())
+    return solved[offset], offset, sigma, tr_sigma, solves
 
 
 def _join(
@@ -217,7 +238,7 @@ def _join(
             rotation=p.rotation,
             translation=p.translation,
         )  # fmt: skip
-        state = lm.settle(data, settings, win, lm.State(start), R0, link)
+        state = lm.solve(data, settings, win, lm.State(start), R0, link)
         if isinstance(state, lm.Failure):
             return state
         keep = nxt.keep - nxt.start

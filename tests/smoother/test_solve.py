@@ -133,3 +133,49 @@ def test_too_little_data() -> None:
     result = smooth(data, config_from_dict({}).smoother)
     assert not result.converged
     assert "fewer than two" in result.reason
+
+
+def test_translation_recovered(log: Path, tmp_path: Path) -> None:
+    """A 5 cm error in the configured camera translation: the smoother's correction is
+    within three of its standard deviations (and 1 mm) of the error's opposite."""
+    error = np.array([0.05, -0.02, 0.03])
+    q = so3.to_quaternion_xyzw(FORWARD_CAMERA).tolist()
+    frames = {"parent": "imu", "child": "camera", "rotation_xyzw": q,
+              "translation": error.tolist()}  # fmt: skip
+    smoother = {"enabled": True, "estimate_translation": True, "estimate_time_offset": False}
+    config = config_from_dict({"frames": {"transforms": [frames]}, "smoother": smoother})
+    result = run_log(log, tmp_path / "out.mcap", config)
+    s = result.smoothed
+    assert s is not None
+    assert s.converged, s.reason
+    c = s.calibration
+    assert c.translation_estimated
+    assert np.all(np.isfinite(c.translation_sigma))
+    assert np.all(c.translation_sigma > 0.0)
+    miss = np.abs(c.translation + error)
+    assert np.all(miss < 3.0 * c.translation_sigma + 0.001), (c.translation, c.translation_sigma)
+    assert s.solves >= 2  # the range factors' translation settled by a second solve
+    assert s.errors is not None
+    assert result.errors is not None
+    assert s.errors.settled_rms_body_velocity < result.errors.settled_rms_body_velocity
+
+
+def test_segments_join_continuously(log: Path, tmp_path: Path) -> None:
+    """The 20-s log in segments of 6 s (overlap 2 s): the joined trajectory has no jump at
+    the joins and is as accurate as one solve."""
+    fixed = {"enabled": True, "estimate_time_offset": False}
+    one = run_log(log, tmp_path / "one.mcap", config_from_dict({"smoother": fixed}))
+    seg = {**fixed, "segment_length": 6.0, "segment_overlap": 2.0}
+    cut = run_log(log, tmp_path / "cut.mcap", config_from_dict({"smoother": seg}))
+    assert one.smoothed is not None
+    assert cut.smoothed is not None
+    assert cut.smoothed.converged, cut.smoothed.reason
+    assert cut.smoothed.keyframes == one.smoothed.keyframes
+    assert cut.smoothed.solves == 3  # 20 s / 6 s segments
+    (a_one, m_one), (a_cut, m_cut) = _ate(tmp_path / "one.mcap"), _ate(tmp_path / "cut.mcap")
+    assert a_cut < 1.5 * a_one + 0.001
+    assert m_cut < 1.5 * m_one + 0.001
+    run = read_run(tmp_path / "cut.mcap")
+    assert run.smoothed is not None
+    steps = np.linalg.norm(np.diff(run.smoothed.x, axis=0), axis=1)
+    assert float(np.max(steps)) < 0.05  # 200 Hz: no jump beyond the motion (about 1 cm/sample)
