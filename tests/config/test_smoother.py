@@ -27,6 +27,9 @@ def test_forms() -> None:
     fixed = {"estimate_rotation": False, "estimate_time_offset": False, "robust": "huber"}
     s = config_from_dict({"smoother": fixed}).smoother
     assert (s.estimate_rotation, s.estimate_time_offset, s.robust) == (False, False, "huber")
+    long = {"estimate_translation": True, "segment_length": 60, "segment_overlap": 5.0}
+    s = config_from_dict({"smoother": long}).smoother
+    assert (s.estimate_translation, s.segment_length, s.segment_overlap) == (True, 60.0, 5.0)
 
 
 @pytest.mark.parametrize(
@@ -38,6 +41,9 @@ def test_forms() -> None:
         ({"robust": "tukey"}, "smoother.robust must be one of"),
         ({"max_iterations": 0}, "smoother.max_iterations must be an integer >= 1"),
         ({"estimate_rotation": 1}, "smoother.estimate_rotation must be true or false"),
+        ({"estimate_translation": "yes"}, "smoother.estimate_translation must be true or"),
+        ({"segment_length": -1.0}, "smoother.segment_length must be finite and > 0"),
+        ({"translation_solves": 0}, "smoother.translation_solves must be an integer >= 1"),
     ],
 )
 def test_bad_values(data: dict[str, object], match: str) -> None:

@@ -92,6 +92,8 @@ def test_topics_beside_the_observers(log: Path, smoothed: Path) -> None:
     assert meta["smoother_converged"] == "true"
     assert float(meta["smoother_time_offset_sigma"]) > 0.0
     assert len(meta["smoother_rotation_xyzw"].split()) == 4
+    assert meta["smoother_translation_estimated"] == "false"  # off by default
+    assert [float(v) for v in meta["smoother_translation"].split()] == [0.0, 0.0, 0.0]
     assert "smoother:" in meta["config"]
     run = read_run(smoothed)
     assert run.smoothed is not None
