@@ -42,7 +42,7 @@ __all__ = ["SmoothedRun", "concat_truths", "metadata", "summary_of", "write_smoo
 Array = NDArray[np.float64]
 Ints = NDArray[np.int64]
 
-_CHUNK = 20_000  # truth stamps per error batch (memory: stamps x landmarks)
+_CHUNK = 20_000  # stamps per batch of rows (memory: stamps x landmarks for the errors)
 
 
 def concat_truths(parts: list[TruthArrays]) -> TruthArrays:
@@ -129,12 +129,15 @@ def write_smoothed(
 ) -> ErrorSummary | None:
     """Write the smoothed topics (and errors with ground truth); the error summary."""
     frame, child = config.map_frame, imu_frame or "imu"
-    t = result.imu_stamps
-    body_v = np.einsum("kji,kj->ki", result.R, result.v)
-    rows = cdr_batch.pose_stamped_rows(t, frame, result.R, result.x)
-    writer.write_fixed_raw(SMOOTHED_POSE_TOPIC, typestore.POSE_STAMPED, t, rows)
-    rows = cdr_batch.odometry_rows(t, frame, child, result.R, result.x, body_v, result.omega)
-    writer.write_fixed_raw(SMOOTHED_ODOMETRY_TOPIC, typestore.ODOMETRY, t, rows)
+    for lo in range(0, len(result.imu_stamps), _CHUNK):  # in chunks: rows of bounded size
+        sl = slice(lo, lo + _CHUNK)
+        t, R, x = result.imu_stamps[sl], result.R[sl], result.x[sl]
+        body_v = np.einsum("kji,kj->ki", R, result.v[sl])
+        rows = cdr_batch.pose_stamped_rows(t, frame, R, x)
+        writer.write_fixed_raw(SMOOTHED_POSE_TOPIC, typestore.POSE_STAMPED, t, rows)
+        rows = cdr_batch.odometry_rows(t, frame, child, R, x, body_v, result.omega[sl])
+        writer.write_fixed_raw(SMOOTHED_ODOMETRY_TOPIC, typestore.ODOMETRY, t, rows)
+        writer.flush()
     last = int(result.key_stamps[-1])
     data = cdr.landmark_array(last, frame, result.map_ids, result.map_p)
     writer.write_raw(SMOOTHED_LANDMARKS_TOPIC, typestore.LANDMARK_ARRAY, data, last)

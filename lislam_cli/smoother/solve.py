@@ -149,6 +149,7 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
     total, last = joined
     rot_sigma = lm.rotation_sigma(last, R0)
     s = total.start
+    moved = s.translation is not None and settings.estimate_translation  # else held at 0
     cal = Calibration(
         rotation=np.eye(3) if s.rotation is None else s.rotation,
         rotation_sigma=rot_sigma if settings.estimate_rotation else np.full(3, np.nan),
@@ -156,9 +157,9 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
         time_offset_sigma=sigma,
         rotation_estimated=s.rotation is not None and settings.estimate_rotation,
         time_offset_estimated=settings.estimate_time_offset,
-        translation=np.zeros(3) if s.translation is None else s.translation,
+        translation=np.zeros(3) if s.translation is None or not moved else s.translation,
         translation_sigma=tr_sigma,
-        translation_estimated=s.translation is not None and settings.estimate_translation,
+        translation_estimated=moved,
     )
     return _result(data, settings, keys, total, cal, solves + total.solves - best.solves)
 
