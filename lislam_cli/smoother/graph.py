@@ -8,7 +8,8 @@ is estimated — one transform ``T``. Factors (all C++):
 
 * ``CombinedImuFactor`` between consecutive keyframes (biases with random walk); over each
   IMU interval the mean of its two samples (:func:`midpoints`), split at keyframe stamps;
-* one or two per detection (``smoother.factors``), with the configured robust kernel;
+* one or two per detection (``smoother.factors``: its noise isotropic or, a detection
+  with a covariance, the full one), with the configured robust kernel;
 * on the first keyframe: a pose prior tight in yaw (about gravity) and position, loose in
   tilt (the problem's gauge), loose priors on its bias; a loose prior on ``T``. A later
   segment (``smoother.segments``) instead holds its first keyframe's state at the earlier
@@ -79,6 +80,8 @@ class Keyframes:
     det_ids: Ints
     det_y: Array
     det_time: Ints  # (D',) the detection's original frame stamp
+    det_cov: Array | None = None  # (D', 3, 3) IMU frame, where ``det_has_cov``
+    det_has_cov: NDArray[np.bool_] | None = None  # (D',)
 
     def window(self, start: int, stop: int) -> Keyframes:
         """Keyframes ``[start, stop)`` and their detections (keyframe 0 is ``start``)."""
@@ -89,6 +92,8 @@ class Keyframes:
             det_ids=self.det_ids[sel],
             det_y=self.det_y[sel],
             det_time=self.det_time[sel],
+            det_cov=None if self.det_cov is None else self.det_cov[sel],
+            det_has_cov=None if self.det_has_cov is None else self.det_has_cov[sel],
         )
 
 
@@ -108,6 +113,8 @@ def keyframes(data: SmootherInput, offset_ns: int, margin_ns: int = 0) -> Keyfra
         det_ids=data.det_ids[det_keep],
         det_y=data.det_y[det_keep],
         det_time=data.frame_stamps[data.det_frame][det_keep],
+        det_cov=None if data.det_cov is None else data.det_cov[det_keep],
+        det_has_cov=None if data.det_has_cov is None else data.det_has_cov[det_keep],
     )
 
 
@@ -272,7 +279,8 @@ def build_graph(
     calibrated = R0 is not None and start.rotation is not None
     t_hat = start.translation if calibrated and settings.estimate_translation else None
     factors.add_detections(graph, settings, keys.det_key, row, keys.det_y,
-                           R0 if calibrated else None, t_hat)  # fmt: skip
+                           R0 if calibrated else None, t_hat,
+                           factors.Covariances.of(keys.det_cov, keys.det_has_cov))  # fmt: skip
     if calibrated:
         assert R0 is not None
         assert start.rotation is not None

@@ -1,0 +1,22 @@
+"""The smoother's detection noise: a detection's covariance as its factors' noise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gtsam")
+
+from lislam_cli.smoother import factors
+
+
+def test_a_detection_covariance_is_its_bearing_and_range_noise() -> None:
+    """Isotropic ``s^2 I`` gives the constant model's sigmas ``(s/r, s/r, s)``; a range-only
+    uncertainty stays on the range."""
+    y = np.array([1.0, -2.0, 2.0])  # r = 3
+    s = 0.02
+    iso = factors._bearing_range_cov(y, s**2 * np.eye(3))
+    np.testing.assert_allclose(iso, np.diag([s**2 / 9, s**2 / 9, s**2]), atol=1e-18)
+    u = y / 3.0
+    along = factors._bearing_range_cov(y, 0.1**2 * np.outer(u, u))
+    np.testing.assert_allclose(along, np.diag([0.0, 0.0, 0.01]), atol=1e-15)
