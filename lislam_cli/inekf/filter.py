@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,6 +56,7 @@ __all__ = [
     "InekfState",
     "InitialStd",
     "correct",
+    "flow",
     "initial_state",
     "process_noise",
     "propagate",
@@ -246,6 +248,31 @@ def process_noise(v: Array, x: Array, h: float, noise: ImuNoise) -> Array:
     return Q * h
 
 
+class _Nav(Protocol):
+    R: Array
+    v: Array
+    x: Array
+    b_g: Array
+    b_a: Array
+
+
+def flow(
+    state: _Nav, gyro: Array, accel: Array, h: float, g: Array
+) -> tuple[Array, Array, Array, Array]:
+    """The mean after ``h`` seconds of the held input (``R+ = R exp(w h)``,
+    ``v+ = v + R Gamma1(w h) a h + g h``, ``x+ = x + v h + R Gamma2(w h) a h^2 + g h^2/2``
+    with ``w = gyro - b_g``, ``a = accel - b_a``) and the robot block ``Phi`` of the
+    interval."""
+    w = np.asarray(gyro, dtype=np.float64) - state.b_g
+    a = np.asarray(accel, dtype=np.float64) - state.b_a
+    phi = w * h
+    R, v, x = state.R, state.v, state.x
+    R1 = R @ so3.exp(phi)
+    v1 = v + (R @ (so3.gamma1(phi) @ a)) * h + g * h
+    x1 = x + v * h + (R @ (so3.gamma2(phi) @ a)) * (h * h) + g * (0.5 * h * h)
+    return R1, v1, x1, transition(R, v, x, R1, v1, x1, h, g)
+
+
 def propagate(
     state: InekfState, gyro: Array, accel: Array, stamp_ns: int, settings: InekfSettings
 ) -> InekfState:
@@ -261,18 +288,11 @@ def propagate(
     h = (stamp_ns - state.stamp_ns) * 1e-9
     if h == 0.0:
         return state
-    w = np.asarray(gyro, dtype=np.float64) - state.b_g
-    a = np.asarray(accel, dtype=np.float64) - state.b_a
-    g = settings.gravity.vector
-    phi = w * h
-    R, v, x = state.R, state.v, state.x
-    R1 = R @ so3.exp(phi)
-    v1 = v + (R @ (so3.gamma1(phi) @ a)) * h + g * h
-    x1 = x + v * h + (R @ (so3.gamma2(phi) @ a)) * (h * h) + g * (0.5 * h * h)
-    Phi = transition(R, v, x, R1, v1, x1, h, g)
+    R1, v1, x1, Phi = flow(state, gyro, accel, h, settings.gravity.vector)
     P = state.P.copy()
     r = slice(0, ROBOT)
-    P[r, r] = _symmetric(Phi @ (P[r, r] + process_noise(v, x, h, settings.imu)) @ Phi.T)
+    Q = process_noise(state.v, state.x, h, settings.imu)
+    P[r, r] = _symmetric(Phi @ (P[r, r] + Q) @ Phi.T)
     P[r, ROBOT:] = Phi @ P[r, ROBOT:]
     P[ROBOT:, r] = P[r, ROBOT:].T
     return replace(state, stamp_ns=stamp_ns, R=R1, v=v1, x=x1, P=P)

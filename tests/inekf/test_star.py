@@ -1,0 +1,140 @@
+"""The star-covariance filter (the observer's gains from information) against the dense
+invariant EKF, and its own properties."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from lislam_cli.core import so3
+from lislam_cli.errors import ConfigError
+from lislam_cli.inekf import filter as dense
+from lislam_cli.inekf import star
+from lislam_cli.observer.gains import ROS_GRAVITY
+
+Array = NDArray[np.float64]
+
+SETTINGS = star.StarSettings(dense.InekfSettings(gravity=ROS_GRAVITY), gate=1.0 - 1e-12)
+
+
+def _inputs(k: int, rng: np.random.Generator) -> tuple[Array, Array]:
+    gyro = 0.3 * np.sin(0.01 * k + np.arange(3)) + 0.01 * rng.standard_normal(3)
+    accel = -ROS_GRAVITY.vector + 0.5 * np.cos(0.02 * k + np.arange(3))
+    return gyro, accel
+
+
+def _run_both(
+    landmarks: Array, seen: list[list[int]], seed: int = 0
+) -> tuple[dense.InekfState, star.StarState]:
+    """Both filters over the same inputs; frame ``f`` (every 10th sample) sees ``seen[f]``."""
+    rng = np.random.default_rng(seed)
+    d = dense.initial_state(0, SETTINGS.noise, so3.exp(np.array([0.1, -0.2, 0.3])))
+    s = star.from_dense(d)
+    for k in range(1, 10 * len(seen) + 1):
+        gyro, accel = _inputs(k, rng)
+        stamp = k * 5_000_000
+        d = dense.propagate(d, gyro, accel, stamp, SETTINGS.noise)
+        s = star.propagate(s, gyro, accel, stamp, SETTINGS)
+        if k % 10 == 0 and seen[k // 10 - 1]:
+            ids = np.array(seen[k // 10 - 1], dtype=np.int64)
+            y = (landmarks[ids] - np.array([0.1, 0.0, 0.2])) @ so3.exp(np.array([0.0, 0.1, 0.0]))
+            y = y + 0.02 * rng.standard_normal(y.shape)
+            d, _ = dense.correct(d, ids, y, SETTINGS.noise)
+            s, _ = star.correct(s, ids, y, SETTINGS)
+    return d, s
+
+
+def _close(d: dense.InekfState, s: star.StarState, tol: float = 1e-9) -> None:
+    sd = star.to_dense(s)
+    for a, b in ((d.R, sd.R), (d.v, sd.v), (d.x, sd.x), (d.b_g, sd.b_g), (d.b_a, sd.b_a),
+                 (d.p, sd.p), (d.P, sd.P)):  # fmt: skip
+        np.testing.assert_allclose(b, a, rtol=tol, atol=tol * max(1.0, float(np.abs(a).max())))
+
+
+def test_equals_the_dense_filter_with_a_single_landmark() -> None:
+    landmarks = np.array([[2.0, 1.0, 0.5]])
+    seen = [[0] if f % 3 != 2 else [] for f in range(40)]  # with gaps
+    d, s = _run_both(landmarks, seen)
+    _close(d, s)
+
+
+def test_equals_the_dense_filter_while_landmark_blocks_are_zero() -> None:
+    """Two landmarks, each mapped and then seen alone: the dense filter's landmark-
+    landmark block is zero until both have been updated from the same robot error, so
+    one frame with landmark 0 then one adding landmark 1 agree exactly."""
+    landmarks = np.array([[2.0, 1.0, 0.5], [-1.0, 3.0, 1.0]])
+    d, s = _run_both(landmarks, [[0], [0], [0]])
+    _close(d, s)
+    # landmark 1 added: its cross block with landmark 0 is F P_r0 (not zero) in the
+    # dense filter, dropped in the star: the robot part and the new blocks still agree
+    d, s = _run_both(landmarks, [[0], [0], [0], [1]])
+    sd = star.to_dense(s)
+    np.testing.assert_allclose(sd.P[:18, :18], d.P[:18, :18], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(sd.P[:15, 18:], d.P[:15, 18:], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(sd.P[18:, 18:], d.P[18:, 18:], rtol=1e-9, atol=1e-12)
+    assert np.abs(d.P[15:18, 18:]).max() > 0.0  # what the star drops
+
+
+def test_covariance_stays_symmetric_and_every_joint_block_positive() -> None:
+    rng = np.random.default_rng(3)
+    landmarks = rng.uniform(-4, 4, (8, 3))
+    seen = [sorted(rng.choice(8, size=4, replace=False).tolist()) for _ in range(60)]
+    _, s = _run_both(landmarks, seen, seed=3)
+    np.testing.assert_array_equal(s.P, s.P.T)
+    assert np.linalg.eigvalsh(s.P).min() > 0.0
+    for j in range(len(s.ids)):
+        joint = np.block([[s.P, s.cross(j)], [s.cross(j).T, s.D[j]]])
+        np.testing.assert_allclose(joint, joint.T, atol=1e-12)
+        assert np.linalg.eigvalsh(joint).min() > -1e-12
+
+
+def test_flushing_does_not_change_the_covariance() -> None:
+    rng = np.random.default_rng(5)
+    landmarks = rng.uniform(-4, 4, (6, 3))
+    seen = [[0, 1, 2, 3, 4, 5]] + [[int(rng.integers(6))] for _ in range(30)]
+    _, s = _run_both(landmarks, seen, seed=5)
+    flushed = star.from_dense(star.to_dense(s))
+    np.testing.assert_allclose(star.to_dense(flushed).P, star.to_dense(s).P, atol=1e-12)
+
+
+def test_a_still_robot_seeing_known_landmarks_does_not_drift() -> None:
+    """At rest (true input: gravity only) with biased inputs, landmarks seen for a long
+    time: the position error stays below 1 cm per minute."""
+    rng = np.random.default_rng(7)
+    g = ROS_GRAVITY.vector
+    landmarks = rng.uniform(-3, 3, (5, 3)) + np.array([0.0, 0.0, 1.0])
+    b_g, b_a = np.array([0.01, -0.005, 0.008]), np.array([0.1, -0.05, 0.08])
+    s = star.initial_state(0, SETTINGS)
+    positions = []
+    for k in range(1, 200 * 120 + 1):
+        stamp = k * 5_000_000
+        gyro = b_g + 1e-3 * rng.standard_normal(3)
+        accel = -g + b_a + 1e-2 * rng.standard_normal(3)
+        s = star.propagate(s, gyro, accel, stamp, SETTINGS)
+        if k % 10 == 0:
+            y = landmarks + 0.01 * rng.standard_normal((5, 3))
+            s, _ = star.correct(s, np.arange(5), y, SETTINGS)
+        if k % 200 == 0:
+            positions.append(s.x.copy())
+    late = np.array(positions[60:])  # the second minute
+    drift = np.linalg.norm(late[-1] - late[0])
+    assert drift < 0.01
+    np.testing.assert_allclose(s.b_a, b_a, atol=0.02)
+    np.testing.assert_allclose(s.b_g, b_g, atol=1e-3)
+
+
+def test_the_gate_rejects_an_outlier() -> None:
+    s = star.initial_state(0, star.StarSettings())
+    s, _ = star.correct(s, np.array([1]), np.array([[1.0, 0.0, 0.0]]), star.StarSettings())
+    s = star.propagate(s, np.zeros(3), -ROS_GRAVITY.vector, 50_000_000, star.StarSettings())
+    after, c = star.correct(s, np.array([1]), np.array([[40.0, 0.0, 0.0]]), star.StarSettings())
+    np.testing.assert_array_equal(after.x, s.x)
+    assert np.linalg.norm(c.innovations) > 30.0
+
+
+def test_chi2_quantile_and_settings() -> None:
+    assert star.chi2_3(0.95) == pytest.approx(7.814727903, rel=1e-8)
+    assert star.chi2_3(0.9999) == pytest.approx(21.10751347, rel=1e-7)
+    with pytest.raises(ConfigError, match="information.gate"):
+        star.StarSettings(gate=1.0)
