@@ -4,29 +4,31 @@ Same state, error coordinates and equations as :mod:`.filter` (``e = (xi_R, xi_v
 zeta_g, zeta_a, e_1..e_n)``, ``e_i = p_i - p^_i``: landmark errors constant during
 propagation), but the covariance keeps only the robot block ``P`` (15x15), one cross
 block ``C_i`` (15x3) and one block ``D_i`` (3x3) per landmark: **no landmark-landmark
-blocks**. That is the approximation, and the only one:
+blocks are stored**. They are taken as those of landmarks conditionally independent
+given the robot (a tree, the robot at its centre): ``cov(e_i, e_j) = C_i^T P^-1 C_j``.
+That model is exact when landmarks are mapped (``e_new = F e_r - R^ n`` depends on the
+robot alone) and is kept exactly by an update; propagation is where it approximates:
+the dense filter keeps ``cov(e_i, e_j)`` while the tree's ``C_i^T (P + Q)^-1 C_j``
+(after ``P <- Phi (P + Q) Phi^T``, ``C <- Phi C``) loses the part the process noise hides.
 
-* a frame is applied one detection at a time, each a Kalman update of the joint
-  ``(robot, landmark i)`` (18x18, positive semi-definite by construction; Joseph's form);
-  the correlation it creates between landmark ``i`` and any other landmark is dropped;
-* a landmark not in the detection is not corrected (a Schmidt "consider" state): its
-  ``D_j`` stays, its ``C_j`` becomes ``(I - K_r H_r) C_j`` exactly as in the dense filter
-  (``K_r``, ``H_r`` the robot rows of the gain and columns of the observation);
-* before a landmark's update, its ``D_i`` is inflated by the negative part of the Schur
-  complement ``D_i - C_i^T P^-1 C_i`` (when there is one), so that the joint it is
-  updated with is positive semi-definite: with the landmark-landmark blocks dropped it
-  need not be.
+* A frame is applied one detection at a time: the Kalman update of the joint ``(robot,
+  landmark i)`` (18x18, Joseph's form), then every other landmark through the tree,
+  ``e_j = G_j e_r + w_j`` with ``G_j = C_j^T P^-1`` and ``w_j`` untouched by the
+  detection: ``C_j <- P' G_j^T``, ``D_j <- D_j - G_j C_j + G_j P' G_j^T``, mean shift
+  ``G_j delta_r`` (retracted on the group as the dense filter's). That is ``O(n)`` per
+  detection (``n`` landmarks), with ``15 x 3`` work per landmark: no ``n x n`` matrix.
+* Propagation moves every ``C_j`` by the same ``Phi``: the product ``M`` of the
+  transitions since the last frame is kept, ``C_j = M C_j_stored``, and applied to the
+  stored blocks once per frame (``flush``): an IMU sample costs the same for any ``n``.
 
-Propagation moves every ``C_j`` by the robot's ``Phi``, an update by ``(I - K_r H_r)``:
-the same 15x15 matrix for every landmark not touched. So ``C_j`` is stored relative to
-one accumulated matrix ``M`` (``C_j = M C_j_stored``); a touched landmark is stored back
-through ``M^-1``, and all are flushed (``C_j_stored <- M C_j_stored``, ``M <- I``) only
-when ``M``'s condition number exceeds :data:`FLUSH_CONDITION`: a frame costs ``O(m)``
-for ``m`` detections, amortised, whatever the number of landmarks.
+A detection can be gated by its Mahalanobis distance, ``z^T S^-1 z <= chi2_q(3)`` (``q``:
+:attr:`StarSettings.gate`, a probability; 1, the default, is no gate: gating at
+``q = 1 - 1e-12`` rejected the right detections while the estimate converged and made a
+still robot drift 0.67 m in a minute, test log of ``tests/inekf/test_star.py``).
 
-A detection is used only if its innovation passes a Mahalanobis gate: ``z^T S^-1 z <=
-chi2_q(3)`` (``q``: :attr:`StarSettings.gate`, a probability). With one landmark the
-filter is the dense one (tests).
+With one landmark the filter is the dense one; with several, while the dense filter's
+joint is such a tree (landmarks mapped together and updated with no propagation
+between), it equals the dense filter applied one detection at a time (tests).
 """
 
 from __future__ import annotations
@@ -50,7 +52,6 @@ from lislam_cli.inekf.filter import (
 from lislam_cli.observer.reference import require_unique_ids
 
 __all__ = [
-    "FLUSH_CONDITION",
     "StarSettings",
     "StarState",
     "chi2_3",
@@ -64,9 +65,6 @@ __all__ = [
 Array = NDArray[np.float64]
 IdArray = NDArray[np.int64]
 
-#: ``M`` is applied to the stored cross blocks once its 2-norm condition number exceeds
-#: this (storing a block through ``M^-1`` loses about ``log10(cond)`` digits).
-FLUSH_CONDITION = 1e4
 
 
 def chi2_3(q: float) -> float:
@@ -91,12 +89,12 @@ class StarSettings:
     """The noise model (:class:`.filter.InekfSettings`: one source) and the gate."""
 
     noise: InekfSettings = field(default_factory=InekfSettings)
-    gate: float = 0.9999  # probability of chi-square(3) a detection's innovation must be within
+    gate: float = 1.0  # probability of chi-square(3) a detection must be within; 1: no gate
 
     def __post_init__(self) -> None:
         g = self.gate
-        if isinstance(g, bool) or not (math.isfinite(g) and 0.0 < g < 1.0):
-            raise ConfigError(f"information.gate must be a probability in (0, 1), got {g!r}")
+        if isinstance(g, bool) or not (math.isfinite(g) and 0.0 < g <= 1.0):
+            raise ConfigError(f"information.gate must be a probability in (0, 1], got {g!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,14 +139,17 @@ def from_dense(s: InekfState) -> StarState:
 
 
 def to_dense(s: StarState) -> InekfState:
-    """The dense state with zero landmark-landmark blocks (``O(n^2)``: tests, hand-over)."""
+    """The dense state, landmark-landmark blocks those of the tree,
+    ``C_i^T P^-1 C_j`` (``O(n^2)``: tests)."""
     n = len(s.ids)
     P = np.zeros((ROBOT + 3 * n, ROBOT + 3 * n))
     P[:ROBOT, :ROBOT] = s.P
+    C = np.hstack([s.cross(j) for j in range(n)]) if n else np.zeros((ROBOT, 0))
+    P[:ROBOT, ROBOT:] = C
+    P[ROBOT:, :ROBOT] = C.T
+    P[ROBOT:, ROBOT:] = C.T @ np.linalg.solve(s.P, C)
     for j in range(n):
         b = slice(ROBOT + 3 * j, ROBOT + 3 * j + 3)
-        P[:ROBOT, b] = s.cross(j)
-        P[b, :ROBOT] = P[:ROBOT, b].T
         P[b, b] = s.D[j]
     return InekfState(
         s.stamp_ns, s.R.copy(), s.v.copy(), s.x.copy(), s.b_g.copy(), s.b_a.copy(),
@@ -227,12 +228,6 @@ class _Work:
         self.C = np.einsum("ab,nbc->nac", self.M, self.C)
         self.M = np.eye(ROBOT)
 
-    def store(self, i: int, cross: Array) -> None:
-        """Store landmark ``i``'s cross block relative to ``M`` (flush when ill-conditioned)."""
-        if not np.linalg.cond(self.M) <= FLUSH_CONDITION:
-            self.flush()
-        self.C[i] = np.linalg.solve(self.M, cross)
-
     def update(self, i: int, y: Array, sigma: float, bound: float) -> tuple[Array, bool]:
         """One detection ``y`` of landmark ``i``: innovation (before) and whether used."""
         self.flush()
@@ -256,14 +251,15 @@ class _Work:
         G = G.reshape(ROBOT, -1, 3).transpose(1, 2, 0)  # (n, 3, 15)
         G[i] = 0.0
         P_new = Sig[:ROBOT, :ROBOT]
-        dp = G @ delta[:ROBOT]  # (n, 3)
+        de = G @ delta[:ROBOT]  # (n, 3): the landmarks' errors' shift, G_j delta_r
         W = self.D - G @ self.C  # the w_j's covariances
         C_new = P_new @ G.transpose(0, 2, 1)  # P' G_j^T
         D_new = W + G @ C_new
         dR = delta[0:3]
         Q, J = so3.exp(dR), so3.gamma1(dR)
-        p_i = Q @ self.p[i] + J @ (delta[ROBOT:] + np.cross(self.p[i], dR))
-        dp[i] = p_i - self.p[i]
+        de[i] = delta[ROBOT:]
+        # retraction X^ <- exp(delta_xi) X^ with delta_xi_p = de + p^ x delta_R
+        dp = (self.p @ Q.T + (de + np.cross(self.p, dR)) @ J.T) - self.p
         C_new[i], D_new[i] = Sig[:ROBOT, ROBOT:], Sig[ROBOT:, ROBOT:]
         # e_j = p_j - p^_j changes with p^_j: e_j+ = e_j - dp_j x xi_R
         L = _hats(-dp)  # (n, 3, 3)
@@ -274,7 +270,7 @@ class _Work:
         self.R, self.v, self.x = Q @ self.R, Q @ self.v + J @ delta[3:6], Q @ self.x + J @ delta[6:9]
         self.b = self.b + delta[9:15]
         self.p = self.p + dp
-        self.P = P_new.copy()
+        self.P = _sym(P_new)
         self.C, self.D = C_new, 0.5 * (D_new + D_new.transpose(0, 2, 1))
         return z, True
 
@@ -284,12 +280,11 @@ class _Work:
         k = len(ys)
         p_new = self.x + ys @ self.R.T
         C, D = np.zeros((k, ROBOT, 3)), np.zeros((k, 3, 3))
-        if not np.linalg.cond(self.M) <= FLUSH_CONDITION:
-            self.flush()
+        self.flush()
         for j in range(k):
             F = np.zeros((3, ROBOT))
             F[:, 0:3], F[:, 6:9] = -so3.hat(p_new[j]), np.eye(3)
-            C[j] = np.linalg.solve(self.M, self.P @ F.T)
+            C[j] = self.P @ F.T
             D[j] = _sym(F @ self.P @ F.T) + sigma**2 * np.eye(3)
         self.p = np.concatenate([self.p, p_new])
         self.C, self.D = np.concatenate([self.C, C]), np.concatenate([self.D, D])
@@ -310,7 +305,7 @@ def correct(
     old = [j for j in range(m) if int(ids[j]) in known]
     fresh = [j for j in range(m) if int(ids[j]) not in known]
     work = _Work(state)
-    bound = chi2_3(settings.gate)
+    bound = math.inf if settings.gate == 1.0 else chi2_3(settings.gate)
     sigma = settings.noise.landmark
     z = np.zeros((len(old), 3))
     for k, j in enumerate(old):

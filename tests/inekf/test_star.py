@@ -15,7 +15,7 @@ from lislam_cli.observer.gains import ROS_GRAVITY
 
 Array = NDArray[np.float64]
 
-SETTINGS = star.StarSettings(dense.InekfSettings(gravity=ROS_GRAVITY), gate=1.0 - 1e-12)
+SETTINGS = star.StarSettings(dense.InekfSettings(gravity=ROS_GRAVITY))
 
 
 def _inputs(k: int, rng: np.random.Generator) -> tuple[Array, Array]:
@@ -59,21 +59,34 @@ def test_equals_the_dense_filter_with_a_single_landmark() -> None:
     _close(d, s)
 
 
-def test_equals_the_dense_filter_while_landmark_blocks_are_zero() -> None:
-    """Two landmarks, each mapped and then seen alone: the dense filter's landmark-
-    landmark block is zero until both have been updated from the same robot error, so
-    one frame with landmark 0 then one adding landmark 1 agree exactly."""
+def test_equals_the_dense_filter_when_a_landmark_is_mapped() -> None:
+    """Landmark 0 mapped and seen (alone: exact), then landmark 1 mapped."""
     landmarks = np.array([[2.0, 1.0, 0.5], [-1.0, 3.0, 1.0]])
     d, s = _run_both(landmarks, [[0], [0], [0]])
     _close(d, s)
-    # landmark 1 added: its cross block with landmark 0 is F P_r0 (not zero) in the
-    # dense filter, dropped in the star: the robot part and the new blocks still agree
+    # landmark 1 added: its cross block with landmark 0 is F P_r0 in the dense filter,
+    # which is the tree's C_0^T P^-1 C_1 (e_1 depends on the robot alone)
     d, s = _run_both(landmarks, [[0], [0], [0], [1]])
-    sd = star.to_dense(s)
-    np.testing.assert_allclose(sd.P[:18, :18], d.P[:18, :18], rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(sd.P[:15, 18:], d.P[:15, 18:], rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(sd.P[18:, 18:], d.P[18:, 18:], rtol=1e-9, atol=1e-12)
-    assert np.abs(d.P[15:18, 18:]).max() > 0.0  # what the star drops
+    assert np.abs(d.P[15:18, 18:]).max() > 1e-3
+    _close(d, s)
+
+
+def test_equals_the_dense_filter_one_detection_at_a_time_while_the_joint_is_a_tree() -> None:
+    """Landmarks mapped in one frame are conditionally independent given the robot; with
+    no propagation between, the dense filter's detections one at a time keep it so."""
+    rng = np.random.default_rng(1)
+    landmarks = rng.uniform(-3.0, 3.0, (4, 3))
+    d = dense.initial_state(0, SETTINGS.noise, so3.exp(np.array([0.1, -0.2, 0.3])))
+    d = dense.propagate(d, np.array([0.1, 0.2, 0.3]), -ROS_GRAVITY.vector + 0.3, 50_000_000,
+                        SETTINGS.noise)  # fmt: skip
+    ids = np.arange(4)
+    d, _ = dense.correct(d, ids, landmarks + 0.01 * rng.standard_normal((4, 3)), SETTINGS.noise)
+    s = star.from_dense(d)
+    for k in (0, 2, 1, 3, 0):
+        y = landmarks[k : k + 1] + 0.01 * rng.standard_normal((1, 3))
+        d, _ = dense.correct(d, ids[k : k + 1], y, SETTINGS.noise)
+        s, _ = star.correct(s, ids[k : k + 1], y, SETTINGS)
+        _close(d, s)
 
 
 def test_covariance_stays_symmetric_and_every_joint_block_positive() -> None:
@@ -125,10 +138,11 @@ def test_a_still_robot_seeing_known_landmarks_does_not_drift() -> None:
 
 
 def test_the_gate_rejects_an_outlier() -> None:
-    s = star.initial_state(0, star.StarSettings())
-    s, _ = star.correct(s, np.array([1]), np.array([[1.0, 0.0, 0.0]]), star.StarSettings())
-    s = star.propagate(s, np.zeros(3), -ROS_GRAVITY.vector, 50_000_000, star.StarSettings())
-    after, c = star.correct(s, np.array([1]), np.array([[40.0, 0.0, 0.0]]), star.StarSettings())
+    gated = star.StarSettings(gate=0.9999)
+    s = star.initial_state(0, gated)
+    s, _ = star.correct(s, np.array([1]), np.array([[1.0, 0.0, 0.0]]), gated)
+    s = star.propagate(s, np.zeros(3), -ROS_GRAVITY.vector, 50_000_000, gated)
+    after, c = star.correct(s, np.array([1]), np.array([[40.0, 0.0, 0.0]]), gated)
     np.testing.assert_array_equal(after.x, s.x)
     assert np.linalg.norm(c.innovations) > 30.0
 
@@ -137,4 +151,4 @@ def test_chi2_quantile_and_settings() -> None:
     assert star.chi2_3(0.95) == pytest.approx(7.814727903, rel=1e-8)
     assert star.chi2_3(0.9999) == pytest.approx(21.10751347, rel=1e-7)
     with pytest.raises(ConfigError, match="information.gate"):
-        star.StarSettings(gate=1.0)
+        star.StarSettings(gate=0.0)
