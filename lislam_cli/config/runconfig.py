@@ -82,6 +82,9 @@ BACKENDS = ("auto", "numba", "numpy")
 #: ``estimator``: the synchronous observer, the invariant-EKF baseline (``inekf/``), or the
 #: observer handing over to the baseline once its estimate passes a chi-square test.
 ESTIMATORS = ("observer", "inekf", "observer+inekf")
+#: ``observer.gains`` as a word: the paper's constant gains (the mapping's values, the
+#: defaults when absent) or gains from information (``inekf.star``, ``docs/observer.md``).
+GAIN_MODES = ("constant", "information")
 
 
 @dataclass(frozen=True)
@@ -110,6 +113,10 @@ class RunConfig:
     inekf: InekfSettings = field(default_factory=InekfSettings)  # its noise model
     smoother: SmootherSettings = field(default_factory=SmootherSettings)  # config/smoother.py
     handover: HandoverSettings = field(default_factory=HandoverSettings)  # observer+inekf
+    #: ``observer.gains``: ``constant`` (the paper's gains, ``observer.gains`` a mapping) or
+    #: ``information`` (the constant-gain observer hands over to gains from information,
+    #: ``inekf.star``, with the noise model of ``inekf:``)
+    gain_mode: str = "constant"
 
     def as_dict(self) -> dict[str, Any]:
         """A plain, YAML-serialisable view (written into the output's metadata).
@@ -122,14 +129,15 @@ class RunConfig:
 
     def _base_dict(self) -> dict[str, Any]:
         obs = self.observer
+        constant = {
+            "k_R": obs.gains.k_R,
+            "k_v": obs.gains.k_v,
+            "k_x": obs.gains.k_x,
+            "k_p": obs.gains.k_p,
+        }
         return {
             "observer": {
-                "gains": {
-                    "k_R": obs.gains.k_R,
-                    "k_v": obs.gains.k_v,
-                    "k_x": obs.gains.k_x,
-                    "k_p": obs.gains.k_p,
-                },
+                "gains": constant if self.gain_mode == "constant" else self.gain_mode,
                 "gravity": [float(c) for c in obs.gravity.vector],
                 "form": obs.form.value,
                 "landmark_init": obs.landmark_init.value,
@@ -386,7 +394,16 @@ def config_from_dict(data: Mapping[str, Any], base: Path | None = None) -> RunCo
     if not isinstance(map_frame, str) or not map_frame:
         raise ConfigError(f"config key map_frame must be a frame name, got {map_frame!r}")
     estimator = choice("estimator", data.get("estimator", "observer"), list(ESTIMATORS))
-    observer = _observer(mapping("observer", data.get("observer", {})))
+    raw_observer = dict(mapping("observer", data.get("observer", {})))
+    gain_mode = "constant"
+    if isinstance(raw_observer.get("gains"), str):
+        gain_mode = choice("observer.gains", raw_observer.pop("gains"), list(GAIN_MODES))
+        if gain_mode == "information" and estimator != "observer":
+            raise ConfigError(
+                "config key observer.gains: information is a gain mode of estimator: "
+                f"observer, not of {estimator}"
+            )
+    observer = _observer(raw_observer)
     return RunConfig(
         observer=observer,
         initial=_initial(mapping("initial", data.get("initial", {}))),
@@ -403,6 +420,7 @@ def config_from_dict(data: Mapping[str, Any], base: Path | None = None) -> RunCo
         inekf=_inekf(mapping("inekf", data.get("inekf", {})), observer.gravity),
         smoother=_smoother(data.get("smoother", {})),
         handover=_handover(mapping("handover", data.get("handover", {}))),
+        gain_mode=gain_mode,
     )
 
 

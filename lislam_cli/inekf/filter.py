@@ -249,11 +249,16 @@ def process_noise(v: Array, x: Array, h: float, noise: ImuNoise) -> Array:
 
 
 class _Nav(Protocol):
-    R: Array
-    v: Array
-    x: Array
-    b_g: Array
-    b_a: Array
+    @property
+    def R(self) -> Array: ...
+    @property
+    def v(self) -> Array: ...
+    @property
+    def x(self) -> Array: ...
+    @property
+    def b_g(self) -> Array: ...
+    @property
+    def b_a(self) -> Array: ...
 
 
 def flow(

@@ -49,13 +49,16 @@ from lislam_cli.inekf.filter import (
     flow,
     process_noise,
 )
+from lislam_cli.inekf.filter import initial_state as dense_initial
 from lislam_cli.observer.reference import require_unique_ids
 
 __all__ = [
+    "GAUGE_STD",
     "StarSettings",
     "StarState",
     "chi2_3",
     "correct",
+    "fix_gauge",
     "from_dense",
     "initial_state",
     "propagate",
@@ -65,6 +68,26 @@ __all__ = [
 Array = NDArray[np.float64]
 IdArray = NDArray[np.int64]
 
+
+#: [m] and [rad]: the standard deviation given to the gauge of a start, its position and
+#: its yaw about gravity (unobservable: they define the world frame, they are not errors).
+GAUGE_STD = 1e-3
+
+
+def fix_gauge(P: Array, up: Array) -> Array:
+    """``P`` (robot rows first) with the gauge's variances set to ``GAUGE_STD^2``: the
+    position block, and the attitude about ``up`` (the unit vector along gravity), whose
+    correlations with everything are removed."""
+    out = P.copy()
+    u = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    keep = np.eye(3) - np.outer(u, u)  # the tilt part of xi_R
+    T = np.eye(len(P))
+    T[0:3, 0:3] = keep
+    T[6:9, 6:9] = 0.0
+    out = T @ out @ T.T
+    out[0:3, 0:3] += GAUGE_STD**2 * np.outer(u, u)
+    out[6:9, 6:9] += GAUGE_STD**2 * np.eye(3)
+    return _sym(out)
 
 
 def chi2_3(q: float) -> float:
@@ -166,10 +189,10 @@ def initial_state(
     b_g: Array | None = None,
     b_a: Array | None = None,
 ) -> StarState:
-    """The estimate without landmarks, ``P = diag(initial_std^2)``."""
-    from lislam_cli.inekf.filter import initial_state as dense_initial
-
-    return from_dense(dense_initial(stamp_ns, settings.noise, R, v, x, b_g, b_a))
+    """The estimate without landmarks, ``P = diag(initial_std^2)`` with the gauge fixed
+    (:func:`fix_gauge`: the start's position and yaw define the world frame)."""
+    s = from_dense(dense_initial(stamp_ns, settings.noise, R, v, x, b_g, b_a))
+    return replace(s, P=fix_gauge(s.P, settings.noise.gravity.vector))
 
 
 def propagate(
@@ -267,7 +290,11 @@ class _Work:
         D_new = (D_new + L @ CR + CR.transpose(0, 2, 1) @ L.transpose(0, 2, 1)
                  + L @ P_new[0:3, 0:3] @ L.transpose(0, 2, 1))  # fmt: skip
         C_new = C_new + (P_new[:, 0:3] @ L.transpose(0, 2, 1))
-        self.R, self.v, self.x = Q @ self.R, Q @ self.v + J @ delta[3:6], Q @ self.x + J @ delta[6:9]
+        self.R, self.v, self.x = (
+            Q @ self.R,
+            Q @ self.v + J @ delta[3:6],
+            Q @ self.x + J @ delta[6:9],
+        )
         self.b = self.b + delta[9:15]
         self.p = self.p + dp
         self.P = _sym(P_new)

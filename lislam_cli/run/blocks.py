@@ -35,6 +35,7 @@ from lislam_cli.evaluation.instant import InstantErrors
 from lislam_cli.evaluation.instant_batch import BlockErrors, MapSnapshots, block_errors
 from lislam_cli.inekf.blocks import InekfBlockEstimator
 from lislam_cli.inekf.filter import HandoverSettings, InekfSettings
+from lislam_cli.inekf.star import StarSettings
 from lislam_cli.logs.write import McapLogWriter
 from lislam_cli.msgs import cdr, cdr_batch, scene, typestore
 from lislam_cli.msgs.innovation import innovation_bytes
@@ -176,13 +177,16 @@ def make_estimator(
     initial: InitialEstimate,
     backend: str,
     handover: HandoverSettings | None = None,
+    information: bool = False,
 ) -> AnyBlockEstimator:
     """The block estimator ``estimator`` names (``observer``, ``inekf`` or
     ``observer+inekf``: ``run.handover``); the baseline takes its gravity from the
     observer's settings (one source)."""
+    hand = HandoverSettings() if handover is None else handover
     if estimator == "observer+inekf":
-        hand = HandoverSettings() if handover is None else handover
         return HandoverBlockEstimator(observer, inekf, hand, initial, backend)
+    if information:  # the observer's gains from information (``observer.gains``)
+        return HandoverBlockEstimator(observer, inekf, hand, initial, backend, StarSettings(inekf))
     if estimator == "inekf":
         return InekfBlockEstimator(replace(inekf, gravity=observer.gravity), initial, backend)
     return BlockEstimator(observer, initial, backend)
@@ -216,6 +220,7 @@ class BlockRun:
             config.initial,
             config.backend,
             config.handover,
+            config.gain_mode == "information",
         )
         self.first_ns: int | None = None
         self.last_ns: int | None = None

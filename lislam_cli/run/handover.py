@@ -36,8 +36,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lislam_cli.core.events import LandmarkFrame
+from lislam_cli.inekf import star
 from lislam_cli.inekf.blocks import InekfBlockEstimator, InekfStart
 from lislam_cli.inekf.filter import HandoverSettings, InekfSettings, InekfState
+from lislam_cli.inekf.starblocks import StarBlockEstimator
 from lislam_cli.observer.blocks import (
     FRAME,
     IMU,
@@ -105,9 +107,10 @@ class HandoverEvent:
     reason: str
 
     def describe(self) -> str:
-        what = (
-            "hand-over to the invariant EKF" if self.to == "inekf" else "fall-back to the observer"
-        )
+        what = {
+            "inekf": "hand-over to the invariant EKF",
+            "information": "hand-over to the gains from information",
+        }.get(self.to, "fall-back to the observer")
         return f"{what} at {self.stamp_ns} ns: {self.reason}"
 
 
@@ -155,12 +158,20 @@ class HandoverBlockEstimator:
         handover: HandoverSettings,
         initial: InitialEstimate,
         backend: str = "auto",
+        information: star.StarSettings | None = None,
     ) -> None:
         self.observer = BlockEstimator(observer, initial, backend)
         self.backend = self.observer.backend
         self.inekf_settings = replace(inekf, gravity=observer.gravity)
         self.handover = handover
-        self.filter: InekfBlockEstimator | None = None
+        # the filter handed over to: the dense invariant EKF, or (``information``) the
+        # star-covariance one, the observer's gains from information (``inekf.star``)
+        self.information = (
+            None
+            if information is None
+            else replace(information, noise=replace(information.noise, gravity=observer.gravity))
+        )
+        self.filter: InekfBlockEstimator | StarBlockEstimator | None = None
         self.events: list[HandoverEvent] = []
         self.imu = 0
         self.frames = 0
@@ -175,9 +186,14 @@ class HandoverBlockEstimator:
         return self.observer.started
 
     @property
+    def target(self) -> str:
+        """What the observer hands over to: ``inekf`` or ``information``."""
+        return "inekf" if self.information is None else "information"
+
+    @property
     def active(self) -> str:
-        """The estimator whose estimate is the output now: ``observer`` or ``inekf``."""
-        return "observer" if self.filter is None else "inekf"
+        """The estimator whose estimate is the output now: ``observer`` or :attr:`target`."""
+        return "observer" if self.filter is None else self.target
 
     @property
     def landmarks(self) -> int:
@@ -206,11 +222,15 @@ class HandoverBlockEstimator:
         except NonFiniteEstimateError as err:
             failure = f"the estimate stopped being finite at {err.stamp_ns} ns"
         else:
-            s = self.filter.state()
-            if not _positive_definite(s.P):
-                failure = "its covariance stopped being positive definite"
-            elif not all(np.isfinite(a).all() for a in (s.R, s.v, s.x, s.p, s.b_g, s.b_a)):
-                failure = "the estimate stopped being finite"
+            if isinstance(self.filter, StarBlockEstimator):
+                if not self.filter.healthy():
+                    failure = "its estimate or robot covariance stopped being valid"
+            else:
+                s = self.filter.state()
+                if not _positive_definite(s.P):
+                    failure = "its covariance stopped being positive definite"
+                elif not all(np.isfinite(a).all() for a in (s.R, s.v, s.x, s.p, s.b_g, s.b_a)):
+                    failure = "the estimate stopped being finite"
         if failure is None:
             return result
         g = good.state
@@ -270,15 +290,19 @@ class HandoverBlockEstimator:
         if self._dof < self.handover.min_dof:
             return False
         assert held is not None  # a frame was applied, so a sample is held
-        self.filter = InekfBlockEstimator.resume(
-            self.inekf_settings, self._start(state, held, last), self.backend
-        )
+        start = self._start(state, held, last)
+        if self.information is None:
+            self.filter = InekfBlockEstimator.resume(self.inekf_settings, start, self.backend)
+        else:
+            self.filter = StarBlockEstimator.resume(
+                self.information, _gauge(start, self.inekf_settings.gravity.vector), self.backend
+            )
         reason = (
             f"{self._frames_in_run} consecutive frames ({self._dof} degrees of freedom) had "
             f"innovations inside the {self.handover.quantile:g} chi-square bound of the "
             f"hand-over covariance (last frame: {stat:.1f} <= {bound:.1f}, {m} landmarks)"
         )
-        self.events.append(HandoverEvent(state.stamp_ns, "inekf", reason))
+        self.events.append(HandoverEvent(state.stamp_ns, self.target, reason))
         return True
 
     def _start(self, s: ObserverState, held: Array, last: int) -> InekfStart:
@@ -291,6 +315,15 @@ class HandoverBlockEstimator:
             s.ids.copy(), s.p.copy(), np.diag(diag),
         )  # fmt: skip
         return InekfStart(state, held.copy(), last, s.elapsed)
+
+
+def _gauge(start: InekfStart, up: Array) -> InekfStart:
+    """The hand-over's start for the star filter: the observer's position and yaw (about
+    gravity, ``up``) are the gauge, not errors (``inekf.star.fix_gauge``): the tree model
+    keeps the landmarks' shared error only through the robot, and a shared gauge error
+    is lost in propagation (measured: a still robot drifted 10 cm/min with the hand-over's
+    1 m / 1 rad, 0.7 cm/min, as the dense filter, with the gauge fixed)."""
+    return replace(start, state=replace(start.state, P=star.fix_gauge(start.state.P, up)))
 
 
 def _observer_map(est: BlockEstimator) -> tuple[IdArray, Array]:

@@ -150,5 +150,5 @@ def test_the_gate_rejects_an_outlier() -> None:
 def test_chi2_quantile_and_settings() -> None:
     assert star.chi2_3(0.95) == pytest.approx(7.814727903, rel=1e-8)
     assert star.chi2_3(0.9999) == pytest.approx(21.10751347, rel=1e-7)
-    with pytest.raises(ConfigError, match="information.gate"):
+    with pytest.raises(ConfigError, match=r"information\.gate"):
         star.StarSettings(gate=0.0)
