@@ -29,6 +29,7 @@ from lislam_cli.evaluation.alignment import align_4dof
 from lislam_cli.evaluation.instant import instant_errors
 from lislam_cli.evaluation.instant_batch import MapSnapshots, block_errors
 from lislam_cli.inekf.filter import HandoverSettings, InekfSettings
+from lislam_cli.inekf.star import StarSettings
 from lislam_cli.observer.blocks import Block, BlockEstimator, NonFiniteEstimateError
 from lislam_cli.observer.estimator import Estimator
 from lislam_cli.observer.gains import Gravity
@@ -128,7 +129,9 @@ def replay(
     (``inekf``: its noise model, default ``InekfSettings()``; gravity the observer's; no
     prepass), as ``estimator: inekf`` in a run's configuration; ``"observer+inekf"`` the
     hand-over (``run.handover``; ``handover``: its settings; the observer's prepass as
-    the observer's), its hand-overs in ``notes``.
+    the observer's), its hand-overs in ``notes``; ``"information"`` the observer with
+    gains from information (``observer.gains: information``: the same hand-over, to
+    ``inekf.star``'s filter).
     """
     events = list(events)
     if estimator == "inekf":
@@ -139,8 +142,10 @@ def replay(
             nan = np.full(1, np.nan)
             return Replay(nan, nan, nan, nan, nan, np.full((1, 3), np.nan),
                           np.zeros((1, 3)), math.nan, observer.gravity)  # fmt: skip
-    if estimator not in ("observer", "observer+inekf"):
-        raise ObserverError(f"unknown estimator {estimator!r} (observer, inekf or observer+inekf)")
+    if estimator not in ("observer", "observer+inekf", "information"):
+        raise ObserverError(
+            f"unknown estimator {estimator!r} (observer, inekf, observer+inekf or information)"
+        )
     spent = 0.0
     if prepass.enabled(observer):
         tic = time.perf_counter()
@@ -148,10 +153,11 @@ def replay(
         spent = time.perf_counter() - tic
         observer, initial = prepass.second_pass(observer, initial, result)
     n_imu = max(sum(isinstance(e, ImuSample) for e in events), 1)
-    if estimator == "observer+inekf":
+    if estimator in ("observer+inekf", "information"):
         inekf = inekf or InekfSettings()
+        info = StarSettings(inekf) if estimator == "information" else None
         hand = HandoverBlockEstimator(observer, inekf, handover or HandoverSettings(), initial,
-                                      backend)  # fmt: skip
+                                      backend, info)  # fmt: skip
         run = _replay_block(events, true_map, observer, hand)
         notes = tuple(e.describe() for e in hand.events)
         return replace(run, seconds_per_imu=run.seconds_per_imu + spent / n_imu, notes=notes)

@@ -94,3 +94,32 @@ def test_from_180_degrees_off_it_hands_over_and_beats_the_observer() -> None:
     lm_o = np.sqrt(np.mean(observer.landmark_rms[late_o] ** 2))
     lm_b = np.sqrt(np.mean(both.landmark_rms[late_b] ** 2))
     assert lm_b < lm_o
+
+
+def test_gains_from_information_hand_over_and_map_better_from_180_degrees_off() -> None:
+    """``observer.gains: information``: the same hand-over, to the star-covariance filter.
+    (Its tilt is not better than the observer's on this log: the test hands over at
+    2.85 s, early, as it does to the dense filter, whose tilt is also worse.)"""
+    sim = simulate(Figure8Scenario(duration=20.0, seed=3))
+    events = list(sim.events())
+    observer = replay(events, sim.true_map, OBSERVER, FLIPPED, "numba")
+    info = replay(events, sim.true_map, OBSERVER, FLIPPED, "numba", "information")
+    assert "hand-over to the gains from information" in info.notes[0]
+    assert np.isfinite(info.tilt).all() and np.isfinite(info.estimate_x).all()
+    late_o, late_i = observer.t >= 10.0, info.t >= 10.0
+    lm_o = np.sqrt(np.mean(observer.landmark_rms[late_o] ** 2))
+    lm_i = np.sqrt(np.mean(info.landmark_rms[late_i] ** 2))
+    assert lm_i < lm_o  # the map (relative landmark errors) is better after the hand-over
+
+
+def test_gains_from_information_are_a_configured_gain_mode() -> None:
+    cfg = config_from_dict({"observer": {"gains": "information"}})
+    assert cfg.gain_mode == "information"
+    assert cfg.as_dict()["observer"]["gains"] == "information"
+    assert config_from_dict(cfg.as_dict()).gain_mode == "information"  # round trip
+    assert RunConfig().gain_mode == "constant"
+    assert isinstance(RunConfig().as_dict()["observer"]["gains"], dict)  # as before
+    with pytest.raises(ConfigError, match="observer.gains"):
+        config_from_dict({"observer": {"gains": "adaptive"}})
+    with pytest.raises(ConfigError, match="gain mode of estimator: observer"):
+        config_from_dict({"estimator": "inekf", "observer": {"gains": "information"}})
