@@ -105,7 +105,8 @@ def test_gains_from_information_hand_over_and_map_better_from_180_degrees_off() 
     observer = replay(events, sim.true_map, OBSERVER, FLIPPED, "numba")
     info = replay(events, sim.true_map, OBSERVER, FLIPPED, "numba", "information")
     assert "hand-over to the gains from information" in info.notes[0]
-    assert np.isfinite(info.tilt).all() and np.isfinite(info.estimate_x).all()
+    assert np.isfinite(info.tilt).all()
+    assert np.isfinite(info.estimate_x).all()
     late_o, late_i = observer.t >= 10.0, info.t >= 10.0
     lm_o = np.sqrt(np.mean(observer.landmark_rms[late_o] ** 2))
     lm_i = np.sqrt(np.mean(info.landmark_rms[late_i] ** 2))
@@ -119,7 +120,7 @@ def test_gains_from_information_are_a_configured_gain_mode() -> None:
     assert config_from_dict(cfg.as_dict()).gain_mode == "information"  # round trip
     assert RunConfig().gain_mode == "constant"
     assert isinstance(RunConfig().as_dict()["observer"]["gains"], dict)  # as before
-    with pytest.raises(ConfigError, match="observer.gains"):
+    with pytest.raises(ConfigError, match=r"observer\.gains"):
         config_from_dict({"observer": {"gains": "adaptive"}})
     with pytest.raises(ConfigError, match="gain mode of estimator: observer"):
         config_from_dict({"estimator": "inekf", "observer": {"gains": "information"}})
