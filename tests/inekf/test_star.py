@@ -152,3 +152,33 @@ def test_chi2_quantile_and_settings() -> None:
     assert star.chi2_3(0.9999) == pytest.approx(21.10751347, rel=1e-7)
     with pytest.raises(ConfigError, match=r"information\.gate"):
         star.StarSettings(gate=0.0)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_isotropic_information_gives_the_observers_scalar_translational_gains(seed: int) -> None:
+    """With the attitude and biases known (variances ~0) and the translational covariance
+    isotropic (``a I``, ``b I``, cross ``c I``; landmark ``C = (c_v I, c_x I)``, ``D = d I``),
+    ``S = s I`` and the Kalman corrections are the paper's structure, scalars times the
+    innovation ``r = R^ y - (p^ - x^)``: ``dv = -(c - c_v)/s r``, ``dx = -(b - c_x)/s r``,
+    ``dp = (d - c_x)/s r`` (the observer's ``-k_v h``, ``-k_x h``, ``k_p h``)."""
+    rng = np.random.default_rng(seed)
+    a, b, d = rng.uniform(0.5, 2.0, 3)
+    c, c_v, c_x = rng.uniform(-0.3, 0.3, 3)
+    tiny = 1e-14
+    P = np.eye(15) * tiny
+    P[3:6, 3:6], P[6:9, 6:9] = a * np.eye(3), b * np.eye(3)
+    P[3:6, 6:9] = P[6:9, 3:6] = c * np.eye(3)
+    C = np.zeros((1, 15, 3))
+    C[0, 3:6], C[0, 6:9] = c_v * np.eye(3), c_x * np.eye(3)
+    R = so3.exp(rng.normal(size=3))
+    x, p = rng.normal(size=3), rng.normal(size=(1, 3))
+    s0 = star.StarState(0, R, rng.normal(size=3), x, np.zeros(3), np.zeros(3),
+                        np.array([7]), p, P, C, d * np.eye(3)[None], np.eye(15))  # fmt: skip
+    y = (p[0] - x) @ R + 0.1 * rng.normal(size=3)
+    s1, corr = star.correct(s0, np.array([7]), y[None], SETTINGS)
+    r = R @ y - (p[0] - x)
+    np.testing.assert_allclose(corr.innovations[0], r, rtol=1e-12)
+    s = b - 2.0 * c_x + d + SETTINGS.noise.landmark**2
+    np.testing.assert_allclose(s1.v - s0.v, -(c - c_v) / s * r, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(s1.x - s0.x, -(b - c_x) / s * r, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(s1.p[0] - p[0], (d - c_x) / s * r, rtol=1e-6, atol=1e-9)

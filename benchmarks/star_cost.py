@@ -1,0 +1,62 @@
+"""Cost of the star-covariance filter (``observer.gains: information``) per landmark frame.
+
+    python benchmarks/star_cost.py [--n 5 20 80 320] [--m 5 20] [--seconds 1.0]
+
+A map of ``n`` landmarks, ``m`` of them seen in every frame, the robot at rest: the numpy
+reference (``inekf.star.correct``) and the dense invariant EKF's (``inekf.filter.correct``)
+in microseconds per frame and frames per second. The star's update is ``O(n)`` per
+detection (``O(n m)`` per frame), the dense one ``O(n^2 m)``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from functools import partial
+
+import numpy as np
+
+from lislam_cli.inekf import filter as dense
+from lislam_cli.inekf import star
+
+SETTINGS = star.StarSettings()
+
+
+def _per_call(f: Callable[[], object], seconds: float) -> float:
+    f()
+    calls, tic = 0, time.perf_counter()
+    while True:
+        f()
+        calls += 1
+        spent = time.perf_counter() - tic
+        if spent >= seconds and calls >= 3:
+            return spent / calls
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, nargs="+", default=[5, 20, 80, 320])
+    ap.add_argument("--m", type=int, nargs="+", default=[5, 20])
+    ap.add_argument("--seconds", type=float, default=1.0)
+    args = ap.parse_args()
+    print("| n | m | star numpy [us/frame] | frames/s | dense numpy [us/frame] |")
+    print("|---|---|---|---|---|")
+    for n in args.n:
+        rng = np.random.default_rng(n)
+        p = rng.uniform([1.0, -3.0, -1.0], [5.0, 3.0, 2.0], (n, 3))
+        ids = np.arange(n, dtype=np.int64)
+        s = star.correct(star.initial_state(0, SETTINGS), ids, p, SETTINGS)[0]
+        d = dense.correct(dense.initial_state(0, SETTINGS.noise), ids, p, SETTINGS.noise)[0]
+        for m in args.m:
+            if m > n:
+                continue
+            y = p[:m] + 0.01 * rng.standard_normal((m, 3))
+            seen = ids[:m]
+            t_s = _per_call(partial(star.correct, s, seen, y, SETTINGS), args.seconds)
+            t_d = _per_call(partial(dense.correct, d, seen, y, SETTINGS.noise), args.seconds)
+            print(f"| {n} | {m} | {t_s * 1e6:.0f} | {1.0 / t_s:.0f} | {t_d * 1e6:.0f} |")
+
+
+if __name__ == "__main__":
+    main()
