@@ -1,0 +1,48 @@
+"""The compiled star filter equals the numpy reference (:mod:`lislam_cli.inekf.star`)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lislam_cli.core import so3
+from lislam_cli.inekf import compiled, star, starcompiled
+from lislam_cli.inekf.filter import InekfSettings
+from lislam_cli.observer.gains import ROS_GRAVITY
+
+pytestmark = pytest.mark.skipif(not compiled.HAVE_NUMBA, reason="numba not installed")
+
+SETTINGS = star.StarSettings(InekfSettings(gravity=ROS_GRAVITY))
+
+
+def test_frames_equal_the_reference() -> None:
+    rng = np.random.default_rng(11)
+    landmarks = rng.uniform(-4.0, 4.0, (12, 3))
+    s = star.initial_state(0, SETTINGS, so3.exp(np.array([0.2, -0.1, 0.4])))
+    s, _ = star.correct(s, np.arange(12), landmarks + 0.01 * rng.standard_normal((12, 3)),
+                        SETTINGS)  # fmt: skip
+    R, v, x = s.R.copy(), s.v.copy(), s.x.copy()
+    b = np.concatenate([s.b_g, s.b_a])
+    p, P, C, D, M = s.p.copy(), s.P.copy(), s.C.copy(), s.D.copy(), s.M.copy()
+    noise = compiled.pack_noise(SETTINGS.noise)
+    g = ROS_GRAVITY.vector
+    for f in range(30):
+        for k in range(10):
+            gyro = 0.3 * np.sin(0.1 * (10 * f + k) + np.arange(3))
+            accel = -g + 0.5 * np.cos(0.05 * (10 * f + k) + np.arange(3))
+            stamp = s.stamp_ns + 5_000_000
+            s = star.propagate(s, gyro, accel, stamp, SETTINGS)
+            starcompiled.propagate_step(R, v, x, b, gyro, accel, 0.005, g, noise, P, M)
+        rows = np.sort(rng.choice(12, size=5, replace=False)).astype(np.int64)
+        y = (landmarks[rows] - np.array([0.1, 0.0, 0.2])) + 0.01 * rng.standard_normal((5, 3))
+        s, c = star.correct(s, rows, y, SETTINGS)
+        z = np.zeros((5, 3))
+        starcompiled.correct_known(R, v, x, b, p, P, C, D, M, 12, rows, y,
+                                   SETTINGS.noise.landmark**2, np.inf, z)  # fmt: skip
+        np.testing.assert_allclose(z, c.innovations, rtol=1e-7, atol=1e-7)
+    for a, r in ((R, s.R), (v, s.v), (x, s.x), (b[:3], s.b_g), (b[3:], s.b_a), (p, s.p),
+                 (P, s.P), (D, s.D)):  # fmt: skip
+        np.testing.assert_allclose(a, r, rtol=1e-7, atol=1e-7 * max(1.0, float(np.abs(r).max())))
+    np.testing.assert_allclose(
+        np.einsum("ab,nbc->nac", M, C), np.einsum("ab,nbc->nac", s.M, s.C), rtol=1e-7, atol=1e-7
+    )
