@@ -1,5 +1,6 @@
 """The star-covariance filter of :mod:`.star`, compiled (numba): the same equations on
-flat arrays updated in place, equal to the reference to rounding (tests: 1e-7 over 30 frames of 5 detections).
+flat arrays updated in place, equal to the reference to rounding (tests: 1e-7 over 30
+frames of 5 detections).
 
 State arrays: ``R`` (3, 3), ``v``, ``x`` (3), ``b`` (6), ``p`` (cap, 3), ``P`` (15, 15),
 ``C`` (cap, 15, 3), ``D`` (cap, 3, 3), ``M`` (15, 15); the first ``n`` landmark rows are

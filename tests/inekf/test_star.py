@@ -133,7 +133,9 @@ def test_a_still_robot_seeing_known_landmarks_does_not_drift() -> None:
     late = np.array(positions[60:])  # the second minute
     drift = np.linalg.norm(late[-1] - late[0])
     assert drift < 0.01
-    np.testing.assert_allclose(s.b_a, b_a, atol=0.02)
+    # at rest the horizontal accelerometer bias is not observable (it is a tilt): only
+    # the vertical one and the gyro bias are checked
+    assert abs(s.b_a[2] - b_a[2]) < 0.02
     np.testing.assert_allclose(s.b_g, b_g, atol=1e-3)
 
 

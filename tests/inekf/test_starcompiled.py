@@ -7,8 +7,12 @@ import pytest
 
 from lislam_cli.core import so3
 from lislam_cli.inekf import compiled, star, starcompiled
-from lislam_cli.inekf.filter import InekfSettings
+from lislam_cli.inekf.blocks import InekfStart
+from lislam_cli.inekf.filter import InekfSettings, initial_state
+from lislam_cli.inekf.starblocks import StarBlockEstimator
 from lislam_cli.observer.gains import ROS_GRAVITY
+from lislam_cli.sim.scenarios import Figure8Scenario, simulate
+from tests.inekf.helpers import blocks_of
 
 pytestmark = pytest.mark.skipif(not compiled.HAVE_NUMBA, reason="numba not installed")
 
@@ -46,3 +50,22 @@ def test_frames_equal_the_reference() -> None:
     np.testing.assert_allclose(
         np.einsum("ab,nbc->nac", M, C), np.einsum("ab,nbc->nac", s.M, s.C), rtol=1e-7, atol=1e-7
     )
+
+
+def test_block_estimator_backends_agree() -> None:
+    sim = simulate(Figure8Scenario(duration=4.0, seed=5))
+    events = list(sim.events())
+    blocks = blocks_of(events, 300)
+    first = blocks[0]
+    dense = initial_state(int(first.imu_stamps[0]), SETTINGS.noise)
+    held = np.concatenate([first.gyro[0], first.accel[0]])
+    start = InekfStart(dense, held, int(first.imu_stamps[0]))
+    a = StarBlockEstimator.resume(SETTINGS, start, "numpy")
+    b = StarBlockEstimator.resume(SETTINGS, start, "numba")
+    for block in blocks:
+        ra, rb = a.run(block), b.run(block)
+        np.testing.assert_allclose(rb.imu_x, ra.imu_x, rtol=1e-7, atol=1e-7)
+        np.testing.assert_allclose(rb.query_x, ra.query_x, rtol=1e-7, atol=1e-7)
+        assert [f.ids.tolist() for f in ra.frames] == [f.ids.tolist() for f in rb.frames]
+    np.testing.assert_allclose(b.state().p, a.state().p, rtol=1e-7, atol=1e-7)
+    np.testing.assert_allclose(b.state().P, a.state().P, rtol=1e-7, atol=1e-9)
