@@ -4,7 +4,8 @@
 
 A map of ``n`` landmarks, ``m`` of them seen in every frame, the robot at rest: the numpy
 reference (``inekf.star.correct``) and the dense invariant EKF's (``inekf.filter.correct``)
-in microseconds per frame and frames per second. The star's update is ``O(n)`` per
+and the star's compiled frame (``inekf.starcompiled.correct_known``, numba) in
+microseconds per frame and frames per second. The star's update is ``O(n)`` per
 detection (``O(n m)`` per frame), the dense one ``O(n^2 m)``.
 """
 
@@ -18,7 +19,7 @@ from functools import partial
 import numpy as np
 
 from lislam_cli.inekf import filter as dense
-from lislam_cli.inekf import star
+from lislam_cli.inekf import star, starcompiled
 
 SETTINGS = star.StarSettings()
 
@@ -34,14 +35,24 @@ def _per_call(f: Callable[[], object], seconds: float) -> float:
             return spent / calls
 
 
+def _compiled(s: star.StarState, rows: np.ndarray, y: np.ndarray) -> None:
+    """One frame of known landmarks by the compiled kernel (on copies of the state)."""
+    b = np.concatenate([s.b_g, s.b_a])
+    z = np.zeros((len(rows), 3))
+    starcompiled.correct_known(s.R.copy(), s.v.copy(), s.x.copy(), b, s.p.copy(), s.P.copy(),
+                               s.C.copy(), s.D.copy(), s.M.copy(), len(s.ids), rows, y,
+                               SETTINGS.noise.landmark**2, np.inf, z)  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, nargs="+", default=[5, 20, 80, 320])
     ap.add_argument("--m", type=int, nargs="+", default=[5, 20])
     ap.add_argument("--seconds", type=float, default=1.0)
     args = ap.parse_args()
-    print("| n | m | star numpy [us/frame] | frames/s | dense numpy [us/frame] |")
-    print("|---|---|---|---|---|")
+    print("| n | m | star numpy [us/frame] | dense numpy [us/frame] | star numba [us/frame] "
+          "| star numba frames/s |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
     for n in args.n:
         rng = np.random.default_rng(n)
         p = rng.uniform([1.0, -3.0, -1.0], [5.0, 3.0, 2.0], (n, 3))
@@ -55,7 +66,9 @@ def main() -> None:
             seen = ids[:m]
             t_s = _per_call(partial(star.correct, s, seen, y, SETTINGS), args.seconds)
             t_d = _per_call(partial(dense.correct, d, seen, y, SETTINGS.noise), args.seconds)
-            print(f"| {n} | {m} | {t_s * 1e6:.0f} | {1.0 / t_s:.0f} | {t_d * 1e6:.0f} |")
+            t_c = _per_call(partial(_compiled, s, seen, y), args.seconds)
+            print(f"| {n} | {m} | {t_s * 1e6:.0f} | {t_d * 1e6:.0f} | {t_c * 1e6:.1f} "
+                  f"| {1.0 / t_c:.0f} |")  # fmt: skip
 
 
 if __name__ == "__main__":
