@@ -39,6 +39,8 @@ from lislam_cli.evaluation.alignment import AlignmentMethod
 from lislam_cli.evaluation.metrics import EvaluationSettings
 from lislam_cli.evaluation.output import read_run
 from lislam_cli.inekf.blocks import compile_inekf
+from lislam_cli.inekf.star import StarSettings
+from lislam_cli.inekf.starblocks import compile_star
 from lislam_cli.logs.formats import FORMATS
 from lislam_cli.logs.mcap_index import compile_scan
 from lislam_cli.msgs.detections import DETECTION_KINDS
@@ -201,6 +203,8 @@ def _compile(cfg: RunConfig) -> None:
         with jit.compile_lock():  # two first runs at once: one compiles, one loads
             if cfg.estimator in ("inekf", "observer+inekf"):
                 compile_inekf(cfg.inekf, cfg.backend)
+            if cfg.gain_mode == "information":
+                compile_star(StarSettings(cfg.inekf), cfg.backend)
             if cfg.estimator != "inekf":
                 compile_core(cfg.observer, cfg.backend)
             compile_scan()

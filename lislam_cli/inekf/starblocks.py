@@ -18,9 +18,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lislam_cli.core import so3
+from lislam_cli.core.events import LandmarkFrame
 from lislam_cli.errors import ObserverError
 from lislam_cli.inekf import compiled, star, starcompiled
 from lislam_cli.inekf.blocks import InekfStart
+from lislam_cli.inekf.filter import initial_state
 from lislam_cli.observer.blocks import (
     FRAME,
     IMU,
@@ -31,7 +33,7 @@ from lislam_cli.observer.blocks import (
 )
 from lislam_cli.observer.reference import Correction, require_unique_ids
 
-__all__ = ["StarBlockEstimator", "StarStart"]
+__all__ = ["StarBlockEstimator", "StarStart", "compile_star"]
 
 Array = NDArray[np.float64]
 IdArray = NDArray[np.int64]
@@ -299,3 +301,18 @@ class _Arrays:
             self.rows[int(ids[j])] = n + j
             self.ids.append(int(ids[j]))
         self.n = n + k
+
+
+def compile_star(settings: star.StarSettings, backend: str = "auto") -> None:
+    """Compile the kernels now (numba caches them on disk); nothing for ``numpy``."""
+    if backend == "numpy" or not starcompiled.HAVE_NUMBA:
+        return
+    start = InekfStart(initial_state(0, settings.noise), np.zeros(6), 0)
+    est = StarBlockEstimator.resume(settings, start, "numba")
+    frame = LandmarkFrame(5_000_000, np.array([1, 2], dtype=np.int64), np.eye(3)[:2])
+    again = LandmarkFrame(8_000_000, np.array([1, 2], dtype=np.int64), np.eye(3)[:2])
+    est.run(Block.merge(
+        np.array([1_000_000, 5_000_000, 10_000_000], dtype=np.int64), np.zeros((3, 3)),
+        np.tile(-settings.noise.gravity.vector, (3, 1)), np.array([7_000_000], dtype=np.int64),
+        (frame, again),
+    ))  # fmt: skip
