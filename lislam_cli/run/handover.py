@@ -321,7 +321,7 @@ def _gauge(start: InekfStart, up: Array) -> InekfStart:
     """The hand-over's start for the star filter: the observer's position and yaw (about
     gravity, ``up``) are the gauge, not errors (``inekf.star.fix_gauge``): the tree model
     keeps the landmarks' shared error only through the robot, and a shared gauge error
-    is lost in propagation (measured: a still robot drifted 10 cm/min with the hand-over's
+    is lost in propagation (measured: a still robot drifted 10 cm/min from a
     1 m / 1 rad, 0.7 cm/min, as the dense filter, with the gauge fixed)."""
     return replace(start, state=replace(start.state, P=star.fix_gauge(start.state.P, up)))
 
