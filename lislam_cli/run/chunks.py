@@ -1,4 +1,4 @@
-"""``lislam run``'s fastest read: an indexed MCAP file or ROS 1 bag, a chunk at a time, as arrays.
+"""``lislam run``'s fastest read: an indexed MCAP file, ROS 1 or sqlite3 bag, a chunk at a time.
 
 For each chunk (``logs.mcap_index``): the header stamps of every wanted message are read at
 once and checked against the reorder window (in file order, as the message reader's
@@ -8,7 +8,8 @@ payload; landmark frames and everything else are decoded one by one (the project
 ``LandmarkArray`` from its bytes, other types by rosbags). A message that is not plainly
 sound (another layout, a non-finite value) takes the message-by-message path, which
 names what is wrong. Every input of a role with a ``std_msgs/Header`` qualifies; a log
-whose ground truth is ``/tf`` is read by :class:`run.read.Read`.
+whose ground truth is ``/tf`` is read by :class:`run.read.Read`. A ROS 2 sqlite3 bag
+(``logs.db3_index``: batches of rows of one SQL query) is read as an MCAP file's chunks.
 
 An indexed ROS 1 bag (``logs.bag_index``) is read the same way with the ROS 1 decoders
 (``msgs.ros1``; copies converted to CDR), but its inputs go to the collector message by
@@ -28,6 +29,7 @@ from numpy.typing import NDArray
 from lislam_cli.core import so3
 from lislam_cli.errors import LogError
 from lislam_cli.logs.bag_index import ChunkedBag
+from lislam_cli.logs.db3_index import ChunkedDb3
 from lislam_cli.logs.mcap_index import Chunk, ChunkedMcap
 from lislam_cli.logs.read import LogReader
 from lislam_cli.msgs import conversions, ros1, typestore
@@ -106,7 +108,9 @@ class _Wanted:
 class ChunkRead:
     """Reads the chunks of one file into the collector (see the module docstring)."""
 
-    def __init__(self, chunked: ChunkedMcap | ChunkedBag, reader: LogReader, read: Read) -> None:
+    def __init__(
+        self, chunked: ChunkedMcap | ChunkedBag | ChunkedDb3, reader: LogReader, read: Read
+    ) -> None:
         self.chunked = chunked
         self.ros1 = isinstance(chunked, ChunkedBag)  # ROS 1 bytes, not CDR
         if self.ros1:  # the bytes of every message are at hand: batch the truth

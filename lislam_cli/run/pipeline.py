@@ -54,6 +54,7 @@ from mcap.reader import make_reader
 from lislam_cli.config.runconfig import RunConfig
 from lislam_cli.errors import ConfigError, LogError
 from lislam_cli.logs.bag_index import ChunkedBag, open_chunked_bag
+from lislam_cli.logs.db3_index import ChunkedDb3, open_chunked_db3
 from lislam_cli.logs.mcap_index import ChunkedMcap, open_chunked
 from lislam_cli.logs.read import Log, LogReader, open_log
 from lislam_cli.logs.write import McapLogWriter
@@ -101,8 +102,8 @@ __all__ = [
     "run_log",
 ]
 
-#: Read indexed MCAP files chunk by chunk (``run.chunks``); off: message by message (the
-#: same result; tests compare the two).
+#: Read indexed MCAP files and ROS 1 bags chunk by chunk, ROS 2 sqlite3 bags in batches of
+#: rows (``run.chunks``); off: message by message (the same result; tests compare the two).
 CHUNKED_READ = True
 
 
@@ -162,6 +163,11 @@ def _mcap_storage(path: Path) -> Path | None:
     return files[0] if len(files) == 1 else None
 
 
+def _db3_bag(path: Path) -> bool:
+    """Whether ``path`` is a ROS 2 bag directory with sqlite3 files (``logs.db3_index``)."""
+    return path.is_dir() and any(path.glob("*.db3"))
+
+
 def gravity_mismatch(path: Path, config: RunConfig) -> str | None:
     """A warning when a log simulated by lislam records another gravity than the run's
     (``sample_logs/paper.mcap`` is in the paper's convention, z down: its errors are
@@ -216,7 +222,8 @@ class _Stream:
             reader if isinstance(reader, LogReader) and reader.format == "ros1" else None
         )
         storage = _mcap_storage(input_path) if self.raw_reader is not None else None
-        if self.bag_reader is not None:
+        self.db3 = self.raw_reader is not None and storage is None and _db3_bag(input_path)
+        if self.bag_reader is not None or self.db3:
             storage = input_path
         if storage is not None and CHUNKED_READ:
             types = {t: infos[t].msgtype for t in roles}
@@ -233,11 +240,13 @@ class _Stream:
     def read_all(self, progress: ProgressCallback | None) -> int:
         """Read every message (chunk by chunk where possible), then release the last
         block; the number of messages read."""
-        chunked: ChunkedMcap | ChunkedBag | None = None
+        chunked: ChunkedMcap | ChunkedBag | ChunkedDb3 | None = None
         reader = self.raw_reader or self.bag_reader
         if self.chunked_storage is not None:
             if self.bag_reader is not None:
                 chunked = open_chunked_bag(self.chunked_storage)
+            elif self.db3:
+                chunked = open_chunked_db3(self.chunked_storage, self.roles)
             else:
                 chunked = open_chunked(self.chunked_storage)
         if chunked is not None and reader is not None:
