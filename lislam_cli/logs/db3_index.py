@@ -50,6 +50,7 @@ class ChunkedDb3:
         self._wanted = set(topics)
         self.channels: dict[int, tuple[str, str]] = {}
         self._ids: list[dict[int, int]] = []  # per file: its topic id -> our id
+        self._open: list[sqlite3.Connection] = []
         ours: dict[tuple[str, str], int] = {}
         for file in files:
             with contextlib.closing(_connect(file)) as db:
@@ -64,7 +65,9 @@ class ChunkedDb3:
             self._ids.append(mapping)
 
     def close(self) -> None:
-        """Nothing stays open between :meth:`chunks` calls."""
+        """Close the database a reading left open (one stopped early, as the prepass's)."""
+        while self._open:
+            self._open.pop().close()
 
     def chunks(self) -> Iterator[tuple[Chunk, int]]:
         """Every batch of the wanted topics' messages and its size in bytes (progress)."""
@@ -87,6 +90,7 @@ class ChunkedDb3:
             db = _connect(file)
         except sqlite3.Error as err:
             raise LogError(f"{where}: {describe_error(err)}") from err
+        self._open.append(db)
         try:
             cursor = db.execute(query, wanted)
             while True:
@@ -98,6 +102,8 @@ class ChunkedDb3:
             raise LogError(f"{where}: {describe_error(err)} (damaged file?)") from err
         finally:
             db.close()
+            if db in self._open:
+                self._open.remove(db)
 
     @staticmethod
     def _chunk(
@@ -105,11 +111,12 @@ class ChunkedDb3:
     ) -> tuple[Chunk, int]:
         """One batch of rows as a chunk over their concatenated bytes."""
         tids, stamps, blobs = zip(*rows, strict=True)
-        if not all(isinstance(b, bytes) for b in blobs):
-            raise LogError(f"{where}: a message's data is not a blob (damaged file?)")
         n = len(rows)
-        lengths = np.fromiter(map(len, blobs), dtype=np.int64, count=n)
-        data = b"".join(blobs)
+        try:  # a value that is not a blob fails one of these
+            data = b"".join(blobs)
+            lengths = np.fromiter(map(len, blobs), dtype=np.int64, count=n)
+        except TypeError as err:
+            raise LogError(f"{where}: a message's data is not a blob (damaged file?)") from err
         starts = np.zeros(n, dtype=np.int64)
         np.cumsum(lengths[:-1], out=starts[1:])
         channel = ours[np.array(tids, dtype=np.int64)]

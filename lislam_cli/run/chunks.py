@@ -12,10 +12,11 @@ whose ground truth is ``/tf`` is read by :class:`run.read.Read`. A ROS 2 sqlite3
 (``logs.db3_index``: batches of rows of one SQL query) is read as an MCAP file's chunks.
 
 An indexed ROS 1 bag (``logs.bag_index``) is read the same way with the ROS 1 decoders
-(``msgs.ros1``; copies converted to CDR), but its inputs go to the collector message by
-message in file order, with a block released at the message where the message path
-releases it, and each pose's truth handed over when the next pose arrives (as
-``groundtruth.TruthAssembler`` does): the output is that of the message path, to the byte.
+(``msgs.ros1``; copies converted to CDR), but its inputs go to the collector in file
+order (runs of IMU and ground-truth messages at once), with a block released at the
+message where the message path releases it, and each pose's truth handed over when the
+next pose arrives (as ``groundtruth.TruthAssembler`` does): the output is that of the
+message path, to the byte.
 """
 
 from __future__ import annotations
@@ -105,6 +106,57 @@ class _Wanted:
         return self.buffer[int(self.start[j]) : int(self.start[j] + self.size[j])].tobytes()
 
 
+class _RunFeed:
+    """A ROS 1 chunk's IMU samples and ground-truth copies, a run of messages at a time,
+    into the collector as the messages one by one would go (see ``ChunkRead._ros1_chunk``)."""
+
+    def __init__(
+        self,
+        owner: ChunkRead,
+        m: _Wanted,
+        stamps: Ints,
+        imu: tuple[Ints, NDArray[np.float64]],
+        copies: dict[int, bytes],
+        emit: dict[int, tuple[int, int]],
+    ) -> None:
+        self.c = owner.collector
+        self.m, self.stamps, self.copies, self.emit = m, stamps, copies, emit
+        self.imu_row, self.imu_values = imu
+        self.topic, self.kinds = owner.topic, owner.copy_kinds
+        self.window_ns = owner.window_ns
+
+    def feed(self, a: int, b: int, rows: list[int], bounds: list[int]) -> None:
+        """Messages ``a`` to ``b - 1`` (IMU samples and ground truth, in file order); the
+        truths their poses hand over added to ``rows``, with the collector's bounds."""
+        m, st = self.m, self.stamps[a:b]
+        channel = m.channel[a:b]
+        seqs, newest = self.c.accept_run(st, lambda i: self.topic[int(channel[i])])
+        is_imu = m.code[a:b] == _IMU
+        at = np.flatnonzero(is_imu)
+        if len(at):
+            values = self.imu_values[self.imu_row[a + at]]
+            self.c.imu_run(st[at], seqs[at], values)
+        if len(at) == b - a:
+            return
+        other = ~is_imu
+        items = []
+        for i, stamp, seq, cid in zip(
+            np.flatnonzero(other).tolist(),
+            st[other].tolist(),
+            seqs[other].tolist(),
+            channel[other].tolist(),
+            strict=True,
+        ):
+            items.append((stamp, seq, self.topic[cid], self.kinds[cid], self.copies[a + i]))
+            span = self.emit.get(a + i)
+            if span is not None:
+                lo, hi = span
+                rows.extend(range(lo, hi))
+                oldest = max(int(newest[i]) - self.window_ns, _MIN)
+                bounds.extend([oldest] * (hi - lo))
+        self.c.copy_run(items)
+
+
 class ChunkRead:
     """Reads the chunks of one file into the collector (see the module docstring)."""
 
@@ -128,6 +180,7 @@ class ChunkRead:
         self.code = np.full(size, -1, dtype=np.int64)
         self.topic: dict[int, str] = {}
         self.msgtype: dict[int, str] = {}
+        self.copy_kinds: dict[int, str] = {}  # the type of each ground-truth copy
         for cid, (topic, msgtype) in chunked.channels.items():
             if topic not in roles:
                 continue
@@ -145,6 +198,10 @@ class ChunkRead:
                 self.code[cid] = _VELOCITY
             else:
                 self.code[cid] = _OTHER
+            if self.code[cid] == _POSE:
+                self.copy_kinds[cid] = typestore.POSE_STAMPED
+            elif self.code[cid] == _VELOCITY:
+                self.copy_kinds[cid] = self.msgtype[cid]
 
     def all(
         self, counts: dict[str, int], total: int, progress: Callable[[int, int], None] | None
@@ -185,20 +242,25 @@ class ChunkRead:
         return len(w)
 
     def _ros1_chunk(self, m: _Wanted) -> None:
-        """A ROS 1 chunk: decoded as arrays, then fed to the collector message by message
-        in the order (and with the block releases) of the message path, so that the
-        output is the same to the byte: IMU samples, copies, and each pose's truth when
-        the next pose arrives (as ``groundtruth.TruthAssembler`` completes it)."""
+        """A ROS 1 chunk: decoded as arrays, then fed to the collector in the order (and
+        with the block releases) of the message path, so that the output is the same to
+        the byte: IMU samples, copies, and each pose's truth when the next pose arrives
+        (as ``groundtruth.TruthAssembler`` completes it). Runs of IMU and ground-truth
+        messages go in at once (``Collector.accept_run``: the checks, sequence numbers and
+        bounds the messages one by one would get), ended by every other message and at
+        each message after which the message path releases a block."""
         stamps = ros1.header_stamps(m.buffer, m.start, m.size)
         c = self.collector
-        imu: dict[int, list[float]] = {}
+        imu_row = np.full(len(m.code), -1, dtype=np.int64)  # each message's IMU row, if fast
+        imu_values = np.zeros((0, 6))
         sel = np.flatnonzero(m.code == _IMU)
         if len(sel):
             values = self._imu_values(m, sel, stamps)
             if values is not None:
                 g, a = np.abs(values[:, :3]), np.abs(values[:, 3:])
                 if np.all(g <= MAX_GYRO) and np.all(a <= MAX_ACCEL):  # NaN fails too
-                    imu = dict(zip(sel.tolist(), values.tolist(), strict=True))
+                    imu_row[sel] = np.arange(len(sel))
+                    imu_values = values
         copies = self._truth_ros1(m, stamps)
         poses = np.flatnonzero(m.code == _POSE)
         emit: dict[int, tuple[int, int]] = {}
@@ -209,7 +271,6 @@ class ChunkRead:
             at = np.searchsorted(newest, truths.stamps, side="right")
             for k, lo, hi in zip(*_runs(at), strict=True):
                 emit[int(poses[k])] = (lo, hi)
-        imu_topic = self.read.topics.imu
         rows: list[int] = []  # truths handed over, not yet given to the collector
         bounds: list[int] = []  # the collector's oldest stamp when each was handed over
 
@@ -221,21 +282,28 @@ class ChunkRead:
                 rows.clear()
                 bounds.clear()
 
-        for j in range(len(m.code)):
-            code = int(m.code[j])
-            if code == _IMU and j in imu:
-                c.imu(imu_topic, int(stamps[j]), imu[j])
-            elif code in (_POSE, _VELOCITY):
-                cid = int(m.channel[j])
-                kind = typestore.POSE_STAMPED if code == _POSE else self.msgtype[cid]
-                c.copy(self.topic[cid], int(stamps[j]), kind, copies[j])
-                if j in emit:
-                    lo, hi = emit[j]
-                    rows.extend(range(lo, hi))
-                    bounds.extend([c.oldest] * (hi - lo))
+        # runs of IMU samples and ground truth go in at once; each other message, and each
+        # point where the message path releases a block, ends a run
+        n = len(m.code)
+        simple = (m.code == _POSE) | (m.code == _VELOCITY) | (imu_row >= 0)
+        breaks = np.append(np.flatnonzero(~simple), n)  # where each run ends
+        handed = np.zeros(n, dtype=np.int64)  # truths each pose hands over
+        for j, (lo, hi) in emit.items():
+            handed[j] = hi - lo
+        run = _RunFeed(self, m, stamps, (imu_row, imu_values), copies, emit)
+        j = 0
+        while j < n:
+            if simple[j]:
+                end = int(breaks[np.searchsorted(breaks, j)])
+                grown = np.cumsum(1 + handed[j:end])  # inputs the run adds, message by message
+                k = int(np.searchsorted(grown, c.room - len(rows)))  # the first to fill
+                stop = j + k + 1 if k < len(grown) else end
+                run.feed(j, stop, rows, bounds)
+                j = stop
             else:
                 flush()  # the generic path may release a block
                 self._one(m, j)
+                j += 1
             if c.would_be_full(len(rows)):
                 flush()
                 if c.full:

@@ -262,16 +262,16 @@ class _Stream:
 
 
 def _run_prepass(
-    input_path: Path, config: RunConfig, progress: ProgressCallback | None
+    reader: Log, input_path: Path, config: RunConfig, progress: ProgressCallback | None
 ) -> PrepassResult:
-    """Read the log's first ``prepass.duration`` seconds into a :class:`PrepassRun`."""
-    with open_log(input_path) as reader:
-        stream = _Stream(reader, config, input_path)
-        sink = PrepassRun(config.observer, config.initial, config.backend)
-        stream.attach(sink)
-        with contextlib.suppress(PrepassDone):
-            stream.read_all(progress)
-        return sink.result()
+    """Read the log's first ``prepass.duration`` seconds into a :class:`PrepassRun` (the
+    open log is the run's: opening a large bag once is its index read once)."""
+    stream = _Stream(reader, config, input_path)
+    sink = PrepassRun(config.observer, config.initial, config.backend)
+    stream.attach(sink)
+    with contextlib.suppress(PrepassDone):
+        stream.read_all(progress)
+    return sink.result()
 
 
 def run_log(
@@ -300,11 +300,11 @@ def run_log(
         true_map = load_map_file(config.ground_truth.map_file, world)
     prepass = None
     run_config = config
-    if config.estimator in ("observer", "observer+inekf") and prepass_enabled(config.observer):
-        prepass = _run_prepass(input_path, config, prepass_progress)
-        observer, initial = second_pass(config.observer, config.initial, prepass)
-        run_config = replace(config, observer=observer, initial=initial)
     with open_log(input_path) as reader:
+        if config.estimator in ("observer", "observer+inekf") and prepass_enabled(config.observer):
+            prepass = _run_prepass(reader, input_path, config, prepass_progress)
+            observer, initial = second_pass(config.observer, config.initial, prepass)
+            run_config = replace(config, observer=observer, initial=initial)
         damage = reader.damage
         stream = _Stream(reader, config, input_path)
         topics, inputs, collector = stream.topics, stream.inputs, stream.collector

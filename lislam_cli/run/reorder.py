@@ -15,7 +15,7 @@ then one older than what was released already).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -145,6 +145,34 @@ class Collector:
         self._count += k
         return seqs
 
+    def accept_run(self, stamps: Ints, topic_of: Callable[[int], str]) -> tuple[Ints, Ints]:
+        """Inputs that come one after another, each checked as :meth:`imu` checks one
+        (``topic_of(i)`` names input ``i``'s topic in the error): their sequence numbers
+        and the newest stamp after each; add them with :meth:`imu_run` and :meth:`copy_run`
+        and the collector holds what the inputs one at a time would have left."""
+        k = len(stamps)
+        newest = np.maximum.accumulate(np.concatenate([[self._newest], stamps]))
+        if not self.prechecked:
+            before = newest[:-1]
+            oldest = np.where(before == _MIN, _MIN, before - self.window_ns)  # no underflow
+            late = stamps < oldest
+            if late.any():
+                i = int(np.argmax(late))
+                raise late_error(
+                    self.path, topic_of(i), int(stamps[i]), int(before[i]), self.window_ns
+                )
+        self._newest = int(newest[-1])
+        return self._seqs(k), newest[1:]
+
+    def imu_run(self, stamps: Ints, seqs: Ints, values: Array) -> None:
+        """IMU samples accepted by :meth:`accept_run`: ``values`` (k, 6)."""
+        if len(stamps):
+            self._imu_chunks.append((stamps, seqs, values))
+
+    def copy_run(self, items: list[tuple[int, int, str, str, bytes]]) -> None:
+        """Copies accepted by :meth:`accept_run`: ``(stamp, seq, topic, type, data)``."""
+        self._copies.extend(items)
+
     def imu(self, topic: str, stamp: int, values: Sequence[float]) -> None:
         """An IMU sample: gyro and accel (6 values)."""
         self._imu_s.append(self._accept(stamp, topic))
@@ -205,6 +233,11 @@ class Collector:
     @property
     def full(self) -> bool:
         return self._count >= self.block_events
+
+    @property
+    def room(self) -> int:
+        """How many more inputs fill the block."""
+        return self.block_events - self._count
 
     def would_be_full(self, extra: int) -> bool:
         """Whether ``extra`` more inputs would fill the block."""

@@ -24,7 +24,7 @@ from lislam_cli.evaluation.output import quaternions_to_matrices, read_run
 from lislam_cli.logs.write import LATCHED_QOS_PROFILES, QOS_PROFILES
 from lislam_cli.msgs import topics
 from lislam_cli.msgs import typestore as schemas
-from lislam_cli.run import blocks, reorder
+from lislam_cli.run import blocks, pipeline, reorder
 from lislam_cli.run.pipeline import run_log, truth_frame
 from tests import evalruns
 from tests.run import simlogs
@@ -275,6 +275,7 @@ def test_block_boundaries_do_not_change_the_output(
         real(self, block)
 
     monkeypatch.setattr(blocks.BlockRun, "process", spy)
+    monkeypatch.setattr(pipeline, "CHUNKED_READ", False)  # blocks cut at any message
     path = simlogs.log("ros2-sqlite3")
     config = replace(simlogs.CONFIG, reorder_window=0.05)
     whole, one = simlogs.run(path, tmp_path / "one.mcap", config)

@@ -1,4 +1,5 @@
-"""The chunk-by-chunk read of indexed MCAP files gives what the message reader gives."""
+"""The chunk-by-chunk read of indexed MCAP files (and the batch read of ROS 2 sqlite3 bags)
+gives what the message reader gives."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 
 from lislam_cli.msgs import typestore as schemas
-from lislam_cli.run import chunks
+from lislam_cli.run import chunks, pipeline
 from lislam_cli.run.topics import ResolvedTopics
 from tests.run import simlogs
 
@@ -36,13 +37,22 @@ def test_the_chunked_read_equals_the_message_read(
     a, fast = simlogs.run(simlogs.log("mcap"), tmp_path / "a.mcap")
     assert used  # the indexed MCAP file went chunk by chunk
     assert used[0] == sum(a.message_counts.values())
-    b, slow = simlogs.run(simlogs.log("ros2-sqlite3"), tmp_path / "b.mcap")
-    assert len(used) == 1  # a ROS 2 sqlite3 bag is read message by message
-    assert a.message_counts == b.message_counts
-    assert (a.start_ns, a.end_ns, a.landmarks) == (b.start_ns, b.end_ns, b.landmarks)
-    np.testing.assert_array_equal(fast.estimate.stamps_ns, slow.estimate.stamps_ns)
-    np.testing.assert_array_equal(fast.estimate.x, slow.estimate.x)
-    np.testing.assert_array_equal(fast.estimate.R, slow.estimate.R)
-    assert fast.truth is not None
-    assert slow.truth is not None
-    np.testing.assert_array_equal(fast.truth.x, slow.truth.x)
+    with monkeypatch.context() as m:
+        m.setattr(pipeline, "CHUNKED_READ", False)
+        b, slow = simlogs.run(simlogs.log("ros2-sqlite3"), tmp_path / "b.mcap")
+    assert len(used) == 1  # read message by message
+    c, batched = simlogs.run(simlogs.log("ros2-sqlite3"), tmp_path / "c.mcap")
+    assert len(used) == 2  # a ROS 2 sqlite3 bag in batches of rows (logs.db3_index)
+    for other, run in ((b, slow), (c, batched)):
+        assert a.message_counts == other.message_counts
+        assert (a.start_ns, a.end_ns, a.landmarks) == (
+            other.start_ns,
+            other.end_ns,
+            other.landmarks,
+        )
+        np.testing.assert_array_equal(fast.estimate.stamps_ns, run.estimate.stamps_ns)
+        np.testing.assert_array_equal(fast.estimate.x, run.estimate.x)
+        np.testing.assert_array_equal(fast.estimate.R, run.estimate.R)
+        assert fast.truth is not None
+        assert run.truth is not None
+        np.testing.assert_array_equal(fast.truth.x, run.truth.x)

@@ -11,6 +11,7 @@ import pytest
 from lislam_cli.core.events import ImuSample
 from lislam_cli.errors import LogError, ObserverError
 from lislam_cli.observer.blocks import IMU, NonFiniteEstimateError
+from lislam_cli.run import pipeline
 from lislam_cli.run.read import Feed, Read
 from lislam_cli.run.reorder import Collector, Released
 from tests.run import simlogs
@@ -27,6 +28,7 @@ def test_raw_and_decoded_reads_give_the_same_run(
         return real(self, *args, **kwargs)  # type: ignore[arg-type]
 
     monkeypatch.setattr(Read, "all", spy)
+    monkeypatch.setattr(pipeline, "CHUNKED_READ", False)  # not the batch read of sqlite3 bags
     a, raw = simlogs.run(simlogs.log("ros2-sqlite3"), tmp_path / "a.mcap")  # CDR: bytes decoded
     b, decoded = simlogs.run(simlogs.log("mcap-json"), tmp_path / "b.mcap")  # JSON: messages
     assert paths == [True, False]
