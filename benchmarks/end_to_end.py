@@ -1,11 +1,13 @@
-"""Issue 6: ``lislam run`` end to end against the read floor, and its peak RSS.
+"""Issues 6 and 13: ``lislam run`` end to end against the read floor, and its peak RSS.
 
-    python benchmarks/end_to_end.py [--durations 3600] [--workdir DIR] [--repeat 1]
+    python benchmarks/end_to_end.py [--durations 3600] [--formats mcap ros1 ros2-sqlite3]
+        [--workdir DIR] [--repeat 1]
 
-For each duration a figure-eight log is generated (``lislam simulate figure8 --duration
-D``: IMU 200 Hz, frames 20 Hz, ground truth; kept in ``--workdir`` for the next run).
-Then, each in its own fresh process, measured with ``os.wait4`` (CPU time user + sys,
-wall time, peak RSS):
+For each duration and format a figure-eight log is generated (``lislam simulate figure8
+--duration D --format F``: IMU 200 Hz, frames 20 Hz, ground truth; kept in ``--workdir``
+for the next run): an MCAP file, a ROS 1 bag, a ROS 2 sqlite3 bag directory. Then, each
+in its own fresh process, measured with ``os.wait4`` (CPU time user + sys, wall time,
+peak RSS):
 
 * floor: read and decode every message of the log with rosbags' ``AnyReader`` and do
   nothing else;
@@ -67,20 +69,23 @@ def measure(args: list[str]) -> Measure:
     return Measure(usage.ru_utime + usage.ru_stime, wall, usage.ru_maxrss / 1024.0, out)
 
 
-def log_for(duration: float, workdir: Path) -> Path:
-    """The figure-eight log of ``duration`` seconds (generated once, then reused)."""
-    path = workdir / f"figure8-{duration:g}s.mcap"
+#: The log's name after ``figure8-<D>s`` for each format (a ROS 2 bag is a directory).
+SUFFIXES = {"mcap": ".mcap", "ros1": ".bag", "ros2-sqlite3": "-sqlite3", "ros2-mcap": "-mcap"}
+
+
+def log_for(duration: float, workdir: Path, fmt: str = "mcap") -> Path:
+    """The figure-eight log of ``duration`` seconds in ``fmt`` (generated once, then reused)."""
+    path = workdir / f"figure8-{duration:g}s{SUFFIXES[fmt]}"
     if not path.exists():
-        m = measure(
-            ["-c", CLI, "simulate", "figure8", "--duration", f"{duration:g}", "-o", str(path)]
-        )
+        args = ["simulate", "figure8", "--duration", f"{duration:g}", "--format", fmt]
+        m = measure(["-c", CLI, *args, "-o", str(path)])
         print(f"  generated {path.name} in {m.cpu:.1f} s CPU ({m.wall:.1f} s wall)", flush=True)
     return path
 
 
-def bench(duration: float, workdir: Path, repeat: int) -> dict[str, Measure]:
-    log = log_for(duration, workdir)
-    out = workdir / f"figure8-{duration:g}s.lislam.mcap"
+def bench(duration: float, workdir: Path, repeat: int, fmt: str = "mcap") -> dict[str, Measure]:
+    log = log_for(duration, workdir, fmt)
+    out = workdir / f"{log.name}.lislam.mcap"
     results: dict[str, Measure] = {}
     for _ in range(repeat):  # best of `repeat`, floor and run alternated
         for name, args in (
@@ -96,6 +101,7 @@ def bench(duration: float, workdir: Path, repeat: int) -> dict[str, Measure]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--durations", type=float, nargs="+", default=[3600.0])
+    parser.add_argument("--formats", nargs="+", default=["mcap"], choices=sorted(SUFFIXES))
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/lislam-bench"))
     parser.add_argument("--repeat", type=int, default=1)
     a = parser.parse_args()
@@ -103,16 +109,18 @@ def main() -> None:
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores")
     rows = []
     for d in a.durations:
-        r = bench(d, a.workdir, a.repeat)
-        floor, run = r["floor"], r["run"]
-        rows.append((d, floor, run))
-        print(
-            f"{d:>7g} s log: floor {floor.cpu:8.1f} s CPU ({floor.wall:6.1f} wall, "
-            f"{floor.rss_mb:6.0f} MB) | run {run.cpu:8.1f} s CPU ({run.wall:6.1f} wall, "
-            f"{run.rss_mb:6.0f} MB) | run/floor {run.cpu / floor.cpu:5.2f}x CPU, "
-            f"{run.wall / floor.wall:5.2f}x wall (target <= 1.5x)",
-            flush=True,
-        )
+        for fmt in a.formats:
+            r = bench(d, a.workdir, a.repeat, fmt)
+            floor, run = r["floor"], r["run"]
+            if fmt == a.formats[0]:
+                rows.append((d, floor, run))
+            print(
+                f"{d:>7g} s {fmt:<12}: floor {floor.cpu:8.1f} s CPU ({floor.wall:6.1f} wall, "
+                f"{floor.rss_mb:6.0f} MB) | run {run.cpu:8.1f} s CPU ({run.wall:6.1f} wall, "
+                f"{run.rss_mb:6.0f} MB) | run/floor {run.cpu / floor.cpu:5.2f}x CPU, "
+                f"{run.wall / floor.wall:5.2f}x wall (target <= 1.5x)",
+                flush=True,
+            )
     if len(rows) > 1:
         base = rows[0][2].rss_mb
         for d, _, run in rows[1:]:

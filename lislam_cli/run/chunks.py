@@ -106,6 +106,16 @@ class _Wanted:
         return self.buffer[int(self.start[j]) : int(self.start[j] + self.size[j])].tobytes()
 
 
+@dataclass(frozen=True, eq=False)
+class _Copies:
+    """The CDR copies of a chunk's ground-truth messages: message j's bytes are
+    ``payload[start[j] : start[j] + size[j]]``."""
+
+    payload: NDArray[np.uint8]
+    start: Ints
+    size: Ints
+
+
 class _RunFeed:
     """A ROS 1 chunk's IMU samples and ground-truth copies, a run of messages at a time,
     into the collector as the messages one by one would go (see ``ChunkRead._ros1_chunk``)."""
@@ -116,45 +126,51 @@ class _RunFeed:
         m: _Wanted,
         stamps: Ints,
         imu: tuple[Ints, NDArray[np.float64]],
-        copies: dict[int, bytes],
-        emit: dict[int, tuple[int, int]],
+        copies: _Copies,
+        emit: tuple[Ints, Ints],
     ) -> None:
         self.c = owner.collector
-        self.m, self.stamps, self.copies, self.emit = m, stamps, copies, emit
+        self.m, self.stamps, self.copies = m, stamps, copies
+        self.emit_lo, self.emit_hi = emit  # the truths each message hands over
         self.imu_row, self.imu_values = imu
-        self.topic, self.kinds = owner.topic, owner.copy_kinds
+        self.topic = owner.topic
+        self.codes = np.full(len(owner.code), -1, dtype=np.int64)  # channel -> copy code
+        for cid, kind in owner.copy_kinds.items():
+            self.codes[cid] = self.c.copy_code(owner.topic[cid], kind)
         self.window_ns = owner.window_ns
 
-    def feed(self, a: int, b: int, rows: list[int], bounds: list[int]) -> None:
+    def feed(self, a: int, b: int, rows: list[Ints], bounds: list[Ints]) -> int:
         """Messages ``a`` to ``b - 1`` (IMU samples and ground truth, in file order); the
-        truths their poses hand over added to ``rows``, with the collector's bounds."""
+        truths their poses hand over added to ``rows``, with the collector's bounds when
+        each was handed over; how many truths that is."""
         m, st = self.m, self.stamps[a:b]
         channel = m.channel[a:b]
         seqs, newest = self.c.accept_run(st, lambda i: self.topic[int(channel[i])])
         is_imu = m.code[a:b] == _IMU
         at = np.flatnonzero(is_imu)
         if len(at):
-            values = self.imu_values[self.imu_row[a + at]]
-            self.c.imu_run(st[at], seqs[at], values)
+            self.c.imu_run(st[at], seqs[at], self.imu_values[self.imu_row[a + at]])
         if len(at) == b - a:
-            return
-        other = ~is_imu
-        items = []
-        for i, stamp, seq, cid in zip(
-            np.flatnonzero(other).tolist(),
-            st[other].tolist(),
-            seqs[other].tolist(),
-            channel[other].tolist(),
-            strict=True,
-        ):
-            items.append((stamp, seq, self.topic[cid], self.kinds[cid], self.copies[a + i]))
-            span = self.emit.get(a + i)
-            if span is not None:
-                lo, hi = span
-                rows.extend(range(lo, hi))
-                oldest = max(int(newest[i]) - self.window_ns, _MIN)
-                bounds.extend([oldest] * (hi - lo))
-        self.c.copy_run(items)
+            return 0
+        other = np.flatnonzero(~is_imu)
+        j = a + other
+        payload, offsets = gather_spans(
+            self.copies.payload, self.copies.start[j], self.copies.size[j]
+        )
+        self.c.copy_run(st[other], seqs[other], self.codes[channel[other]], payload, offsets)
+        lo, hi = self.emit_lo[j], self.emit_hi[j]
+        count = hi - lo
+        has = count > 0
+        if not has.any():
+            return 0
+        lo, hi, count = lo[has], hi[has], count[has]
+        total = int(count.sum())
+        ends = np.cumsum(count)
+        rows.append(np.repeat(lo - (ends - count), count) + np.arange(total, dtype=np.int64))
+        after = newest[other[has]]
+        oldest = np.where(after == _MIN, _MIN, after - self.window_ns)  # no underflow
+        bounds.append(np.repeat(oldest, count))
+        return total
 
 
 class ChunkRead:
@@ -263,56 +279,61 @@ class ChunkRead:
                     imu_values = values
         copies = self._truth_ros1(m, stamps)
         poses = np.flatnonzero(m.code == _POSE)
-        emit: dict[int, tuple[int, int]] = {}
+        n = len(m.code)
+        emit_lo, emit_hi = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
         truths = None
         if self.read.batcher is not None and len(poses):
             truths = self.read.batcher.complete()
             newest = np.maximum.accumulate(stamps[poses])
             at = np.searchsorted(newest, truths.stamps, side="right")
-            for k, lo, hi in zip(*_runs(at), strict=True):
-                emit[int(poses[k])] = (lo, hi)
-        rows: list[int] = []  # truths handed over, not yet given to the collector
-        bounds: list[int] = []  # the collector's oldest stamp when each was handed over
+            by, first, ends = _runs(at)
+            emit_lo[poses[by]] = first  # the pose that hands each truth over
+            emit_hi[poses[by]] = ends
+        rows: list[Ints] = []  # truths handed over, not yet given to the collector
+        bounds: list[Ints] = []  # the collector's oldest stamp when each was handed over
+        pending = 0  # how many rows those are
 
         def flush() -> None:
+            nonlocal pending
             if rows and truths is not None:
-                sel = np.array(rows, dtype=np.int64)
+                sel = np.concatenate(rows)
                 batch = TruthArrays(truths.stamps[sel], truths.R[sel], truths.v[sel], truths.x[sel])
-                c.truths(batch, np.array(bounds, dtype=np.int64))
-                rows.clear()
-                bounds.clear()
+                c.truths(batch, np.concatenate(bounds))
+            rows.clear()
+            bounds.clear()
+            pending = 0
 
         # runs of IMU samples and ground truth go in at once; each other message, and each
         # point where the message path releases a block, ends a run
-        n = len(m.code)
         simple = (m.code == _POSE) | (m.code == _VELOCITY) | (imu_row >= 0)
         breaks = np.append(np.flatnonzero(~simple), n)  # where each run ends
-        handed = np.zeros(n, dtype=np.int64)  # truths each pose hands over
-        for j, (lo, hi) in emit.items():
-            handed[j] = hi - lo
-        run = _RunFeed(self, m, stamps, (imu_row, imu_values), copies, emit)
+        handed = emit_hi - emit_lo  # truths each pose hands over
+        run = _RunFeed(self, m, stamps, (imu_row, imu_values), copies, (emit_lo, emit_hi))
         j = 0
         while j < n:
             if simple[j]:
                 end = int(breaks[np.searchsorted(breaks, j)])
                 grown = np.cumsum(1 + handed[j:end])  # inputs the run adds, message by message
-                k = int(np.searchsorted(grown, c.room - len(rows)))  # the first to fill
+                k = int(np.searchsorted(grown, c.room - pending))  # the first to fill
                 stop = j + k + 1 if k < len(grown) else end
-                run.feed(j, stop, rows, bounds)
+                pending += run.feed(j, stop, rows, bounds)
                 j = stop
             else:
                 flush()  # the generic path may release a block
                 self._one(m, j)
                 j += 1
-            if c.would_be_full(len(rows)):
+            if c.would_be_full(pending):
                 flush()
                 if c.full:
                     self.feed.process(c.release())
         flush()
 
-    def _truth_ros1(self, m: _Wanted, stamps: Ints) -> dict[int, bytes]:
+    def _truth_ros1(self, m: _Wanted, stamps: Ints) -> _Copies:
         """A ROS 1 chunk's ground truth to the batcher; the CDR copies by message."""
-        copies: dict[int, bytes] = {}
+        n = len(m.code)
+        start, size = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+        parts: list[NDArray[np.uint8]] = []
+        base = 0
         for kind in (_POSE, _VELOCITY):
             sel = np.flatnonzero(m.code == kind)
             if not len(sel):
@@ -320,9 +341,11 @@ class ChunkRead:
             found = self._truth_values(m, sel, stamps, kind)
             if found is None:
                 values, rows = self._truth_one_by_one(m, sel, kind)
+                lengths = np.array([len(r) for r in rows], dtype=np.int64)
+                offsets = np.concatenate([[0], np.cumsum(lengths)])
+                payload = np.frombuffer(b"".join(rows), dtype=np.uint8)
             else:
-                values = found[0]
-                rows = [r.tobytes() for r in found[1].reshape(len(sel), -1)]
+                values, payload, offsets = found
             batcher = self.read.batcher
             if batcher is None:
                 batcher = self.read.batcher = self.inputs.pose_batcher(int(stamps[sel[0]]))
@@ -330,8 +353,12 @@ class ChunkRead:
                 batcher.add_poses(stamps[sel], values)
             else:
                 batcher.add_velocities(stamps[sel], values)
-            copies.update(zip(sel.tolist(), rows, strict=True))
-        return copies
+            start[sel] = offsets[:-1] + base
+            size[sel] = np.diff(offsets)
+            parts.append(payload.reshape(-1))
+            base += len(parts[-1])
+        payload = np.concatenate(parts) if parts else np.zeros(0, dtype=np.uint8)
+        return _Copies(payload, start, size)
 
     def _truth_one_by_one(
         self, m: _Wanted, sel: Ints, kind: int

@@ -15,6 +15,7 @@ then one older than what was released already).
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -30,6 +31,7 @@ __all__ = ["BLOCK_EVENTS", "Collector", "Released", "gather_spans", "late_error"
 
 Array = NDArray[np.float64]
 Ints = NDArray[np.int64]
+Bytes = NDArray[np.uint8]
 
 BLOCK_EVENTS = 8192  # inputs per block (memory: a few MB)
 _MIN = -(2**63)
@@ -92,9 +94,12 @@ class Released:
 T = TypeVar("T", bound=tuple[Any, ...])
 
 
+_STAMP_SEQ = operator.itemgetter(0, 1)
+
+
 def _split(items: list[T], bound: int) -> list[T]:
     """Remove and return the items stamped before ``bound``, in (stamp, arrival) order."""
-    out = sorted((e for e in items if e[0] < bound), key=lambda e: (e[0], e[1]))
+    out = sorted((e for e in items if e[0] < bound), key=_STAMP_SEQ)
     items[:] = [e for e in items if e[0] >= bound]
     return out
 
@@ -122,6 +127,9 @@ class Collector:
     _maps: list[tuple[int, int, LandmarkMap]] = field(default_factory=list)
     _copies: list[tuple[int, int, str, str, bytes]] = field(default_factory=list)
     _copy_batches: list[tuple[CopyBatch, Ints]] = field(default_factory=list)
+    _copy_runs: list[tuple[Ints, Ints, Ints, Bytes, Ints]] = field(default_factory=list)
+    _copy_codes: dict[tuple[str, str], int] = field(default_factory=dict)
+    _copy_kinds: list[tuple[str, str]] = field(default_factory=list)
 
     @property
     def newest(self) -> int:
@@ -169,9 +177,22 @@ class Collector:
         if len(stamps):
             self._imu_chunks.append((stamps, seqs, values))
 
-    def copy_run(self, items: list[tuple[int, int, str, str, bytes]]) -> None:
-        """Copies accepted by :meth:`accept_run`: ``(stamp, seq, topic, type, data)``."""
-        self._copies.extend(items)
+    def copy_code(self, topic: str, msgtype: str) -> int:
+        """The code of copies of ``topic`` and ``msgtype`` for :meth:`copy_run`."""
+        key = (topic, msgtype)
+        if key not in self._copy_codes:
+            self._copy_codes[key] = len(self._copy_kinds)
+            self._copy_kinds.append(key)
+        return self._copy_codes[key]
+
+    def copy_run(
+        self, stamps: Ints, seqs: Ints, codes: Ints, payload: Bytes, offsets: Ints
+    ) -> None:
+        """Copies accepted by :meth:`accept_run`, as :meth:`copy` would hold them: message
+        i of topic and type ``codes[i]`` (:meth:`copy_code`) is
+        ``payload[offsets[i]:offsets[i + 1]]``."""
+        if len(stamps):
+            self._copy_runs.append((stamps, seqs, codes, payload, offsets))
 
     def imu(self, topic: str, stamp: int, values: Sequence[float]) -> None:
         """An IMU sample: gyro and accel (6 values)."""
@@ -256,6 +277,7 @@ class Collector:
         self._count += len(self._copies) + sum(len(c[0]) for c in self._truths)
         self._count += sum(len(c[0]) for c in self._imu_chunks)
         self._count += sum(len(b.stamps) for b, _ in self._copy_batches)
+        self._count += sum(len(r[0]) for r in self._copy_runs)
         return Released(self.imu_topic, imu_stamps, imu_values, frames, truths, maps, copies)
 
     def _release_imu(self, bound: int) -> tuple[Ints, Array]:
@@ -301,16 +323,19 @@ class Collector:
 
     def _release_copies(self, bound: int) -> list[CopyBatch]:
         out: list[CopyBatch] = []
-        by_topic: dict[str, list[tuple[int, int, str, str, bytes]]] = {}
-        for item in _split(self._copies, bound):
-            by_topic.setdefault(item[2], []).append(item)
-        for topic, items in by_topic.items():
-            sizes = np.array([len(i[4]) for i in items], dtype=np.int64)
-            offsets = np.zeros(len(items) + 1, dtype=np.int64)
-            np.cumsum(sizes, out=offsets[1:])
-            payload = np.frombuffer(b"".join(i[4] for i in items), dtype=np.uint8)
-            stamps = np.array([i[0] for i in items], dtype=np.int64)
-            out.append(CopyBatch(topic, items[0][3], stamps, payload, offsets))
+        if self._copy_runs:
+            out = self._release_copy_runs(bound)
+        else:
+            by_topic: dict[str, list[tuple[int, int, str, str, bytes]]] = {}
+            for item in _split(self._copies, bound):
+                by_topic.setdefault(item[2], []).append(item)
+            for topic, items in by_topic.items():
+                sizes = np.array([len(i[4]) for i in items], dtype=np.int64)
+                offsets = np.zeros(len(items) + 1, dtype=np.int64)
+                np.cumsum(sizes, out=offsets[1:])
+                payload = np.frombuffer(b"".join(i[4] for i in items), dtype=np.uint8)
+                stamps = np.array([i[0] for i in items], dtype=np.int64)
+                out.append(CopyBatch(topic, items[0][3], stamps, payload, offsets))
         kept: list[tuple[CopyBatch, Ints]] = []
         for batch, seqs in self._copy_batches:
             take = batch.stamps < bound
@@ -325,4 +350,53 @@ class Collector:
             rest_batch = CopyBatch(batch.topic, batch.msgtype, batch.stamps[rest], p, o)
             kept.append((rest_batch, seqs[rest]))
         self._copy_batches = kept
+        return out
+
+    def _release_copy_runs(self, bound: int) -> list[CopyBatch]:
+        """The copies one at a time and the copy runs released as the copies one at a time
+        alone would be: in (stamp, arrival) order, one batch per topic, the topics in the
+        order of their first message, each batch of its first message's type."""
+        runs = self._copy_runs
+        if self._copies:
+            items = self._copies
+            sizes = np.array([len(i[4]) for i in items], dtype=np.int64)
+            offsets = np.zeros(len(items) + 1, dtype=np.int64)
+            np.cumsum(sizes, out=offsets[1:])
+            codes = np.array([self.copy_code(i[2], i[3]) for i in items], dtype=np.int64)
+            runs.append(
+                (
+                    np.array([i[0] for i in items], dtype=np.int64),
+                    np.array([i[1] for i in items], dtype=np.int64),
+                    codes,
+                    np.frombuffer(b"".join(i[4] for i in items), dtype=np.uint8),
+                    offsets,
+                )
+            )
+            self._copies = []
+        stamps = np.concatenate([r[0] for r in runs])
+        seqs = np.concatenate([r[1] for r in runs])
+        codes = np.concatenate([r[2] for r in runs])
+        base = np.cumsum([0, *(len(r[3]) for r in runs[:-1])])
+        starts = np.concatenate([r[4][:-1] + base[k] for k, r in enumerate(runs)])
+        sizes = np.concatenate([np.diff(r[4]) for r in runs])
+        payload = np.concatenate([r[3] for r in runs])
+        take = stamps < bound
+        rest = np.flatnonzero(~take)
+        self._copy_runs = []
+        if len(rest):
+            p, o = gather_spans(payload, starts[rest], sizes[rest])
+            self._copy_runs = [(stamps[rest], seqs[rest], codes[rest], p, o)]
+        sel = np.flatnonzero(take)
+        order = sel[np.lexsort((seqs[sel], stamps[sel]))]
+        kinds = self._copy_kinds
+        topic_index = {t: k for k, t in enumerate(dict.fromkeys(t for t, _ in kinds))}
+        topic_of = np.array([topic_index[t] for t, _ in kinds], dtype=np.int64)
+        topics = topic_of[codes[order]]
+        found, first = np.unique(topics, return_index=True)
+        out = []
+        for t in found[np.argsort(first)].tolist():
+            rows = order[topics == t]
+            p, o = gather_spans(payload, starts[rows], sizes[rows])
+            topic, msgtype = kinds[int(codes[rows[0]])]
+            out.append(CopyBatch(topic, msgtype, stamps[rows], p, o))
         return out

@@ -124,3 +124,55 @@ def test_late_error_names_the_topic_and_the_window() -> None:
         "x.bag: topic /imu: stamp 1.500000000 goes back 0.500000 s, "
         "more than the reorder window 0.25 s"
     )
+
+
+def _released(c: Collector, bound_ms: int | None) -> list[tuple[str, str, list[int], bytes]]:
+    if bound_ms is None:
+        r = c.release(final=True)
+    else:
+        c.advance(bound_ms * MS + c.window_ns)  # release everything before bound_ms
+        r = c.release()
+    return [
+        (b.topic, b.msgtype, b.stamps.tolist(), b.payload.tobytes() + b.offsets.tobytes())
+        for b in r.copies
+    ] + [("imu", "", r.imu_stamps.tolist(), r.imu_values.tobytes())]
+
+
+def test_runs_hold_what_the_inputs_one_by_one_hold() -> None:
+    rng = np.random.default_rng(4)
+    k = 400
+    stamps = np.sort(rng.integers(0, 40, k)) * MS  # many ties, in order
+    stamps[rng.integers(0, k, 40)] -= 3 * MS  # some out of order, within the window
+    kind = rng.integers(0, 4, k)  # 0 IMU; 1, 2 copies of two topics; 3 a copy one at a time
+    names = {1: ("/gt/pose", "p"), 2: ("/gt/vel", "v"), 3: ("/odom", "o")}
+    data = [bytes(rng.integers(0, 256, rng.integers(1, 9), dtype=np.uint8)) for _ in range(k)]
+    values = rng.normal(size=(k, 6))
+    one, runs = (Collector(50 * MS, "in.bag", "/imu") for _ in range(2))
+    for j in range(k):
+        if kind[j] == 0:
+            one.imu("/imu", int(stamps[j]), values[j].tolist())
+        else:
+            one.copy(*names[int(kind[j])][:1], int(stamps[j]), names[int(kind[j])][1], data[j])
+    j = 0
+    while j < k:  # runs of IMU samples and copies of /gt/*, ended by each /odom copy
+        if kind[j] == 3:
+            runs.copy("/odom", int(stamps[j]), "o", data[j])
+            j += 1
+            continue
+        end = j
+        while end < k and kind[end] != 3:
+            end += 1
+        st = stamps[j:end]
+        seqs, _ = runs.accept_run(st, lambda i: "/imu")
+        imu = np.flatnonzero(kind[j:end] == 0)
+        runs.imu_run(st[imu], seqs[imu], values[j:end][imu])
+        cp = np.flatnonzero(kind[j:end] != 0)
+        codes = np.array([runs.copy_code(*names[int(kind[j + i])]) for i in cp], dtype=np.int64)
+        sizes = np.array([len(data[j + i]) for i in cp], dtype=np.int64)
+        offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        payload = np.frombuffer(b"".join(data[j + i] for i in cp), dtype=np.uint8)
+        runs.copy_run(st[cp], seqs[cp], codes, payload, offsets)
+        j = end
+    assert runs.newest == one.newest
+    for bound in (10, 25, None):
+        assert _released(runs, bound) == _released(one, bound)
