@@ -13,6 +13,9 @@ in its own fresh process (CPU time user + sys, wall time, peak RSS, as
 * before: ``lislam run`` message by message (``pipeline.CHUNKED_READ = False``);
 * after: ``lislam run`` as shipped (indexed bags chunk by chunk, ``run.chunks``).
 
+Both runs are ``--no-smooth`` (the smoother, when gtsam is installed, is measured by
+``benchmarks/smoother.py``), as in ``benchmarks/end_to_end.py``.
+
 Both runs write the same bytes (checked here by SHA-256). Ratios are of the same run of
 this script.
 """
@@ -69,7 +72,7 @@ def bench(bag: Path, workdir: Path, repeat: int) -> dict[str, Measure]:
             ("before", ["-c", MESSAGE_PATH, "run", str(bag), "-o", str(outs["before"])]),
             ("after", ["-c", CLI, "run", str(bag), "-o", str(outs["after"])]),
         ):
-            m = measure([*args, "--force"] if name in outs else args)
+            m = measure([*args, "--force", "--no-smooth"] if name in outs else args)
             if name not in results or m.cpu < results[name].cpu:
                 results[name] = m
     same = _sha(outs["before"]) == _sha(outs["after"])
