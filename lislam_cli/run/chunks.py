@@ -1,4 +1,4 @@
-"""``lislam run``'s fastest read: an indexed MCAP file or ROS 1 bag, a chunk at a time, as arrays.
+"""``lislam run``'s fastest read: an indexed MCAP file, ROS 1 or sqlite3 bag, a chunk at a time.
 
 For each chunk (``logs.mcap_index``): the header stamps of every wanted message are read at
 once and checked against the reorder window (in file order, as the message reader's
@@ -10,13 +10,15 @@ sound (another layout, a non-finite value) takes the message-by-message path, wh
 names what is wrong. Every input of a role with a ``std_msgs/Header`` qualifies, and the
 ``/tf`` of tag transforms (its messages' first stamps checked with the others, their
 transforms read from the bytes: ``msgs.tf_landmarks.tf_items_cdr``); a log whose ground
-truth is ``/tf`` is read by :class:`run.read.Read`.
+truth is ``/tf`` is read by :class:`run.read.Read`. A ROS 2 sqlite3 bag
+(``logs.db3_index``: batches of rows of one SQL query) is read as an MCAP file's chunks.
 
 An indexed ROS 1 bag (``logs.bag_index``) is read the same way with the ROS 1 decoders
-(``msgs.ros1``; copies converted to CDR), but its inputs go to the collector message by
-message in file order, with a block released at the message where the message path
-releases it, and each pose's truth handed over when the next pose arrives (as
-``groundtruth.TruthAssembler`` does): the output is that of the message path, to the byte.
+(``msgs.ros1``; copies converted to CDR), but its inputs go to the collector in file
+order (runs of IMU and ground-truth messages at once), with a block released at the
+message where the message path releases it, and each pose's truth handed over when the
+next pose arrives (as ``groundtruth.TruthAssembler`` does): the output is that of the
+message path, to the byte.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from numpy.typing import NDArray
 from lislam_cli.core import so3
 from lislam_cli.errors import LogError
 from lislam_cli.logs.bag_index import ChunkedBag
+from lislam_cli.logs.db3_index import ChunkedDb3
 from lislam_cli.logs.mcap_index import Chunk, ChunkedMcap
 from lislam_cli.logs.read import LogReader
 from lislam_cli.msgs import conversions, ros1, typestore
@@ -108,10 +111,79 @@ class _Wanted:
         return self.buffer[int(self.start[j]) : int(self.start[j] + self.size[j])].tobytes()
 
 
+@dataclass(frozen=True, eq=False)
+class _Copies:
+    """The CDR copies of a chunk's ground-truth messages: message j's bytes are
+    ``payload[start[j] : start[j] + size[j]]``."""
+
+    payload: NDArray[np.uint8]
+    start: Ints
+    size: Ints
+
+
+class _RunFeed:
+    """A ROS 1 chunk's IMU samples and ground-truth copies, a run of messages at a time,
+    into the collector as the messages one by one would go (see ``ChunkRead._ros1_chunk``)."""
+
+    def __init__(
+        self,
+        owner: ChunkRead,
+        m: _Wanted,
+        stamps: Ints,
+        imu: tuple[Ints, NDArray[np.float64]],
+        copies: _Copies,
+        emit: tuple[Ints, Ints],
+    ) -> None:
+        self.c = owner.collector
+        self.m, self.stamps, self.copies = m, stamps, copies
+        self.emit_lo, self.emit_hi = emit  # the truths each message hands over
+        self.imu_row, self.imu_values = imu
+        self.topic = owner.topic
+        self.codes = np.full(len(owner.code), -1, dtype=np.int64)  # channel -> copy code
+        for cid, kind in owner.copy_kinds.items():
+            self.codes[cid] = self.c.copy_code(owner.topic[cid], kind)
+        self.window_ns = owner.window_ns
+
+    def feed(self, a: int, b: int, rows: list[Ints], bounds: list[Ints]) -> int:
+        """Messages ``a`` to ``b - 1`` (IMU samples and ground truth, in file order); the
+        truths their poses hand over added to ``rows``, with the collector's bounds when
+        each was handed over; how many truths that is."""
+        m, st = self.m, self.stamps[a:b]
+        channel = m.channel[a:b]
+        seqs, newest = self.c.accept_run(st, lambda i: self.topic[int(channel[i])])
+        is_imu = m.code[a:b] == _IMU
+        at = np.flatnonzero(is_imu)
+        if len(at):
+            self.c.imu_run(st[at], seqs[at], self.imu_values[self.imu_row[a + at]])
+        if len(at) == b - a:
+            return 0
+        other = np.flatnonzero(~is_imu)
+        j = a + other
+        payload, offsets = gather_spans(
+            self.copies.payload, self.copies.start[j], self.copies.size[j]
+        )
+        self.c.copy_run(st[other], seqs[other], self.codes[channel[other]], payload, offsets)
+        lo, hi = self.emit_lo[j], self.emit_hi[j]
+        count = hi - lo
+        has = count > 0
+        if not has.any():
+            return 0
+        lo, hi, count = lo[has], hi[has], count[has]
+        total = int(count.sum())
+        ends = np.cumsum(count)
+        rows.append(np.repeat(lo - (ends - count), count) + np.arange(total, dtype=np.int64))
+        after = newest[other[has]]
+        oldest = np.where(after == _MIN, _MIN, after - self.window_ns)  # no underflow
+        bounds.append(np.repeat(oldest, count))
+        return total
+
+
 class ChunkRead:
     """Reads the chunks of one file into the collector (see the module docstring)."""
 
-    def __init__(self, chunked: ChunkedMcap | ChunkedBag, reader: LogReader, read: Read) -> None:
+    def __init__(
+        self, chunked: ChunkedMcap | ChunkedBag | ChunkedDb3, reader: LogReader, read: Read
+    ) -> None:
         self.chunked = chunked
         self.ros1 = isinstance(chunked, ChunkedBag)  # ROS 1 bytes, not CDR
         if self.ros1:  # the bytes of every message are at hand: batch the truth
@@ -129,6 +201,7 @@ class ChunkRead:
         self.code = np.full(size, -1, dtype=np.int64)
         self.topic: dict[int, str] = {}
         self.msgtype: dict[int, str] = {}
+        self.copy_kinds: dict[int, str] = {}  # the type of each ground-truth copy
         for cid, (topic, msgtype) in chunked.channels.items():
             if topic not in roles:
                 continue
@@ -148,6 +221,10 @@ class ChunkRead:
                 self.code[cid] = _VELOCITY
             else:
                 self.code[cid] = _OTHER
+            if self.code[cid] == _POSE:
+                self.copy_kinds[cid] = typestore.POSE_STAMPED
+            elif self.code[cid] == _VELOCITY:
+                self.copy_kinds[cid] = self.msgtype[cid]
 
     def all(
         self, counts: dict[str, int], total: int, progress: Callable[[int, int], None] | None
@@ -189,67 +266,83 @@ class ChunkRead:
         return len(w)
 
     def _ros1_chunk(self, m: _Wanted) -> None:
-        """A ROS 1 chunk: decoded as arrays, then fed to the collector message by message
-        in the order (and with the block releases) of the message path, so that the
-        output is the same to the byte: IMU samples, copies, and each pose's truth when
-        the next pose arrives (as ``groundtruth.TruthAssembler`` completes it)."""
+        """A ROS 1 chunk: decoded as arrays, then fed to the collector in the order (and
+        with the block releases) of the message path, so that the output is the same to
+        the byte: IMU samples, copies, and each pose's truth when the next pose arrives
+        (as ``groundtruth.TruthAssembler`` completes it). Runs of IMU and ground-truth
+        messages go in at once (``Collector.accept_run``: the checks, sequence numbers and
+        bounds the messages one by one would get), ended by every other message and at
+        each message after which the message path releases a block."""
         stamps = ros1.header_stamps(m.buffer, m.start, m.size)
         c = self.collector
-        imu: dict[int, list[float]] = {}
+        imu_row = np.full(len(m.code), -1, dtype=np.int64)  # each message's IMU row, if fast
+        imu_values = np.zeros((0, 6))
         sel = np.flatnonzero(m.code == _IMU)
         if len(sel):
             values = self._imu_values(m, sel, stamps)
             if values is not None:
                 g, a = np.abs(values[:, :3]), np.abs(values[:, 3:])
                 if np.all(g <= MAX_GYRO) and np.all(a <= MAX_ACCEL):  # NaN fails too
-                    imu = dict(zip(sel.tolist(), values.tolist(), strict=True))
+                    imu_row[sel] = np.arange(len(sel))
+                    imu_values = values
         copies = self._truth_ros1(m, stamps)
         poses = np.flatnonzero(m.code == _POSE)
-        emit: dict[int, tuple[int, int]] = {}
+        n = len(m.code)
+        emit_lo, emit_hi = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
         truths = None
         if self.read.batcher is not None and len(poses):
             truths = self.read.batcher.complete()
             newest = np.maximum.accumulate(stamps[poses])
             at = np.searchsorted(newest, truths.stamps, side="right")
-            for k, lo, hi in zip(*_runs(at), strict=True):
-                emit[int(poses[k])] = (lo, hi)
-        imu_topic = self.read.topics.imu
-        rows: list[int] = []  # truths handed over, not yet given to the collector
-        bounds: list[int] = []  # the collector's oldest stamp when each was handed over
+            by, first, ends = _runs(at)
+            emit_lo[poses[by]] = first  # the pose that hands each truth over
+            emit_hi[poses[by]] = ends
+        rows: list[Ints] = []  # truths handed over, not yet given to the collector
+        bounds: list[Ints] = []  # the collector's oldest stamp when each was handed over
+        pending = 0  # how many rows those are
 
         def flush() -> None:
+            nonlocal pending
             if rows and truths is not None:
-                sel = np.array(rows, dtype=np.int64)
+                sel = np.concatenate(rows)
                 batch = TruthArrays(truths.stamps[sel], truths.R[sel], truths.v[sel], truths.x[sel])
-                c.truths(batch, np.array(bounds, dtype=np.int64))
-                rows.clear()
-                bounds.clear()
+                c.truths(batch, np.concatenate(bounds))
+            rows.clear()
+            bounds.clear()
+            pending = 0
 
-        for j in range(len(m.code)):
-            code = int(m.code[j])
-            if code == _IMU and j in imu:
-                c.imu(imu_topic, int(stamps[j]), imu[j])
-            elif code in (_POSE, _VELOCITY):
-                cid = int(m.channel[j])
-                kind = typestore.POSE_STAMPED if code == _POSE else self.msgtype[cid]
-                c.copy(self.topic[cid], int(stamps[j]), kind, copies[j])
-                if j in emit:
-                    lo, hi = emit[j]
-                    rows.extend(range(lo, hi))
-                    bounds.extend([c.oldest] * (hi - lo))
+        # runs of IMU samples and ground truth go in at once; each other message, and each
+        # point where the message path releases a block, ends a run
+        simple = (m.code == _POSE) | (m.code == _VELOCITY) | (imu_row >= 0)
+        breaks = np.append(np.flatnonzero(~simple), n)  # where each run ends
+        handed = emit_hi - emit_lo  # truths each pose hands over
+        run = _RunFeed(self, m, stamps, (imu_row, imu_values), copies, (emit_lo, emit_hi))
+        j = 0
+        while j < n:
+            if simple[j]:
+                end = int(breaks[np.searchsorted(breaks, j)])
+                grown = np.cumsum(1 + handed[j:end])  # inputs the run adds, message by message
+                k = int(np.searchsorted(grown, c.room - pending))  # the first to fill
+                stop = j + k + 1 if k < len(grown) else end
+                pending += run.feed(j, stop, rows, bounds)
+                j = stop
             else:
                 flush()  # the generic path may release a block
                 self._one(m, j)
-            if c.would_be_full(len(rows)):
+                j += 1
+            if c.would_be_full(pending):
                 flush()
                 if c.full:
                     self.read.flush_tf(c.oldest)
                     self.feed.process(c.release())
         flush()
 
-    def _truth_ros1(self, m: _Wanted, stamps: Ints) -> dict[int, bytes]:
+    def _truth_ros1(self, m: _Wanted, stamps: Ints) -> _Copies:
         """A ROS 1 chunk's ground truth to the batcher; the CDR copies by message."""
-        copies: dict[int, bytes] = {}
+        n = len(m.code)
+        start, size = np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+        parts: list[NDArray[np.uint8]] = []
+        base = 0
         for kind in (_POSE, _VELOCITY):
             sel = np.flatnonzero(m.code == kind)
             if not len(sel):
@@ -257,9 +350,11 @@ class ChunkRead:
             found = self._truth_values(m, sel, stamps, kind)
             if found is None:
                 values, rows = self._truth_one_by_one(m, sel, kind)
+                lengths = np.array([len(r) for r in rows], dtype=np.int64)
+                offsets = np.concatenate([[0], np.cumsum(lengths)])
+                payload = np.frombuffer(b"".join(rows), dtype=np.uint8)
             else:
-                values = found[0]
-                rows = [r.tobytes() for r in found[1].reshape(len(sel), -1)]
+                values, payload, offsets = found
             batcher = self.read.batcher
             if batcher is None:
                 batcher = self.read.batcher = self.inputs.pose_batcher(int(stamps[sel[0]]))
@@ -267,8 +362,12 @@ class ChunkRead:
                 batcher.add_poses(stamps[sel], values)
             else:
                 batcher.add_velocities(stamps[sel], values)
-            copies.update(zip(sel.tolist(), rows, strict=True))
-        return copies
+            start[sel] = offsets[:-1] + base
+            size[sel] = np.diff(offsets)
+            parts.append(payload.reshape(-1))
+            base += len(parts[-1])
+        payload = np.concatenate(parts) if parts else np.zeros(0, dtype=np.uint8)
+        return _Copies(payload, start, size)
 
     def _truth_one_by_one(
         self, m: _Wanted, sel: Ints, kind: int
