@@ -12,6 +12,11 @@ IMU, query, frame). Two backends give the same result (tests: 1e-10 relative):
 A frame's ``Correction`` holds the innovations ``R^ y - (p^ - x^)`` of its landmarks
 (zero for the new ones, as the observer's), ``h`` the time since the previous frame;
 ``omega_delta`` is zero and nothing is gated.
+
+The result is an :class:`InekfBlockResult`: at every IMU sample also the odometry's
+covariances (``core.covariance.odometry_covariances`` of the robot block of ``P``, the
+gyro's white noise over the block's median sample period) and the bias-corrected rate
+``gyro - b^_g`` the twist covariance is of.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from lislam_cli.core.covariance import odometry_covariances
 from lislam_cli.core.events import LandmarkFrame
 from lislam_cli.errors import ObserverError
 from lislam_cli.inekf import compiled
@@ -37,7 +43,7 @@ from lislam_cli.observer.blocks import (
 from lislam_cli.observer.initial import InitialEstimate
 from lislam_cli.observer.reference import Correction
 
-__all__ = ["InekfBlockEstimator", "InekfStart", "compile_inekf"]
+__all__ = ["InekfBlockEstimator", "InekfBlockResult", "InekfStart", "compile_inekf"]
 
 Array = NDArray[np.float64]
 IdArray = NDArray[np.int64]
@@ -55,6 +61,14 @@ class InekfStart:
     held: Array
     last_frame_ns: int
     elapsed: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class InekfBlockResult(BlockResult):
+    """A ``BlockResult`` with, at every IMU sample, the rate the odometry's twist holds:
+    ``(k, 3)``, the gyro minus the gyro bias estimate (``None``: the raw gyro)."""
+
+    imu_angular_velocity: Array | None = None
 
 
 class InekfBlockEstimator:
@@ -76,6 +90,7 @@ class InekfBlockEstimator:
         self.imu = 0
         self.frames = 0
         self.frames_before_imu = 0
+        self._period: float | None = None  # [s] the median IMU sample period seen last
         self._core: _Reference | _Compiled = (
             _Reference(settings, initial) if backend == "numpy" else _Compiled(settings, initial)
         )
@@ -111,14 +126,38 @@ class InekfBlockEstimator:
         """The current estimate and covariance (after the blocks run so far)."""
         return self._core.state()
 
-    def run(self, block: Block) -> BlockResult:
+    def run(self, block: Block) -> InekfBlockResult:
         """Process one block (after the previous one)."""
-        result = self._core.run(block)
+        result, P, b_g = self._core.run(block)
+        result = self._with_covariances(block, result, P, b_g)
         self.imu += len(block.imu_stamps)
         applied = sum(f.applied for f in result.frames)
         self.frames += applied
         self.frames_before_imu += len(result.frames) - applied
         return result
+
+    def _with_covariances(
+        self, block: Block, result: BlockResult, P: Array, b_g: Array
+    ) -> InekfBlockResult:
+        stamps = block.imu_stamps
+        dt = np.diff(stamps) * 1e-9
+        dt = dt[dt > 0.0]
+        if len(dt):
+            self._period = float(np.median(dt))
+        k = len(stamps)
+        var = 0.0 if self._period is None else self.settings.imu.gyro**2 / self._period
+        pose, twist = odometry_covariances(result.imu_R, result.imu_x, P.reshape(k, 15, 15), var)
+        rate = np.asarray(block.gyro, dtype=np.float64).reshape(k, 3) - b_g
+        return InekfBlockResult(
+            **{f: getattr(result, f) for f in _BASE_FIELDS},
+            imu_pose_covariance=pose, imu_twist_covariance=twist, imu_angular_velocity=rate,
+        )  # fmt: skip
+
+
+_BASE_FIELDS = (
+    "imu_R", "imu_v", "imu_x", "query_R", "query_v", "query_x", "query_valid",
+    "query_frame", "frames", "map_before",
+)  # fmt: skip
 
 
 def _correction(stamp: int, ids: IdArray, z: Array, h: float, new_ids: IdArray) -> Correction:
@@ -197,7 +236,7 @@ class _Reference:
         correction = _correction(frame.stamp_ns, frame.ids, z, h, c.new_ids)
         return FrameResult(correction, state.ids.copy(), state.p.copy())
 
-    def run(self, block: Block) -> BlockResult:
+    def run(self, block: Block) -> tuple[BlockResult, Array, Array]:
         k, q = len(block.imu_stamps), len(block.query_stamps)
         out = _Outputs(k, q)
         frames: list[FrameResult] = []
@@ -213,6 +252,7 @@ class _Reference:
                 self._input = (np.asarray(block.gyro[j]), np.asarray(block.accel[j]))
                 s = self.state()
                 out.imu_R[j], out.imu_v[j], out.imu_x[j] = s.R, s.v, s.x
+                out.imu_P[j], out.imu_bg[j] = s.P[: reference.ROBOT, : reference.ROBOT], s.b_g
                 if not _finite(s.R, s.v, s.x):
                     raise NonFiniteEstimateError(stamp, IMU)
             elif kind == FRAME:
@@ -224,7 +264,7 @@ class _Reference:
                     s = self._at(int(block.query_stamps[j]))
                     out.query_R[j], out.query_v[j], out.query_x[j] = s.R, s.v, s.x
                     out.query_valid[j] = True
-        return out.result(tuple(frames), (before[0], before[1].copy()))
+        return out.result(tuple(frames), (before[0], before[1].copy())), out.imu_P, out.imu_bg
 
 
 def _finite(*arrays: Array) -> bool:
@@ -238,6 +278,8 @@ class _Outputs:
         self.query_x = np.zeros((q, 3))
         self.query_valid = np.zeros(q, dtype=np.bool_)
         self.query_frame = np.full(q, -1, dtype=np.int64)
+        self.imu_P = np.zeros((k, reference.ROBOT, reference.ROBOT))
+        self.imu_bg = np.zeros((k, 3))
 
     def result(self, frames: tuple[FrameResult, ...], before: tuple[IdArray, Array]) -> BlockResult:
         return BlockResult(
@@ -320,7 +362,7 @@ class _Compiled:
         P[:old, :old] = self.P
         self.p, self.P = p, P
 
-    def run(self, block: Block) -> BlockResult:
+    def run(self, block: Block) -> tuple[BlockResult, Array, Array]:
         n_before = len(self.ids)
         before = (np.array(self.ids, dtype=np.int64), self.p[:n_before].copy())
         f_count = len(block.frames)
@@ -346,7 +388,8 @@ class _Compiled:
             self.R, self.v, self.x, self.b, self.p, self.P, self.acc, self.inp, self.clock,
             self.noise, self.g,
             out.imu_R, out.imu_v, out.imu_x, out.query_R, out.query_v, out.query_x,
-            out.query_valid, out.query_frame, z, h, state_stamp, snap, fail,
+            out.query_valid, out.query_frame, z, h, state_stamp, snap, fail, out.imu_P,
+            out.imu_bg,
         )  # fmt: skip
         if status != 0:
             e = int(fail[0])
@@ -369,7 +412,7 @@ class _Compiled:
             s0 = int(snap_off[j])
             frames.append(FrameResult(correction, all_ids[:n], snap[s0 : s0 + n].copy()))
             known = n
-        return out.result(tuple(frames), before)
+        return out.result(tuple(frames), before), out.imu_P, out.imu_bg
 
 
 def compile_inekf(settings: reference.InekfSettings, backend: str = "auto") -> None:

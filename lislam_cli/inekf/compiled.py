@@ -416,15 +416,16 @@ def block_loop(
     clock: Ints, noise: Array, g: Array,
     imu_R: Array, imu_v: Array, imu_x: Array, query_R: Array, query_v: Array, query_x: Array,
     query_valid: Bools, query_frame: Ints, z_out: Array, h_out: Array, state_stamp: Ints,
-    snap: Array, fail: Ints,
+    snap: Array, fail: Ints, imu_P: Array, imu_bg: Array,
 ) -> int:  # fmt: skip
     """A block of events (``observer.blocks.Block`` order) through the filter, state in place.
 
     ``clock``: stamp, last frame stamp, started, have input, landmarks. An IMU sample
     propagates with the held input to its stamp and becomes the held input; a query
     propagates a copy of the mean; an applied frame propagates, then
-    :func:`correct_frame`. Returns 0, or 2 (not finite, or ``S`` not positive definite,
-    at event ``fail[0]``).
+    :func:`correct_frame`. ``imu_P`` (k, 15, 15) and ``imu_bg`` (k, 3) receive the robot
+    covariance and the gyro bias at every IMU sample. Returns 0, or 2 (not finite, or ``S``
+    not positive definite, at event ``fail[0]``).
     """
     last_frame = -1
     R1, v1, x1 = np.empty((3, 3)), np.empty(3), np.empty(3)
@@ -446,6 +447,8 @@ def block_loop(
             imu_R[j] = R
             imu_v[j] = v
             imu_x[j] = x
+            imu_P[j] = P[:ROBOT, :ROBOT]
+            imu_bg[j] = b[0:3]
             if not _finite(R, v, x):
                 fail[0] = e
                 return 2

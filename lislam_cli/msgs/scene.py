@@ -1,8 +1,10 @@
-"""Display messages of ``lislam run``: the map as markers, paths, static transforms.
+"""Display messages of ``lislam run``: the map as markers and a point cloud, paths, static
+transforms.
 
 What Foxglove's 3D panel (and RViz) draws without lislam's own types:
 ``visualization_msgs/msg/MarkerArray`` (a sphere and a text id per landmark),
-``nav_msgs/msg/Path`` and ``tf2_msgs/msg/TFMessage``. The bytes are those of rosbags'
+``sensor_msgs/msg/PointCloud2`` (a point per landmark), ``nav_msgs/msg/Path`` and
+``tf2_msgs/msg/TFMessage``. The bytes are those of rosbags'
 serialiser (tests compare them). Marker arrays of many maps with the same ids share one
 layout, so :func:`marker_rows` builds one template and fills the stamps and positions of
 all of them with numpy; a path's poses after the first all have one layout too.
@@ -27,6 +29,7 @@ __all__ = [
     "ESTIMATE_STYLE",
     "TRUTH_STYLE",
     "MarkerStyle",
+    "cloud_message",
     "marker_rows",
     "path_message",
     "tf_message",
@@ -197,6 +200,39 @@ def marker_rows(
     xyz = np.ascontiguousarray(np.concatenate([p, above], axis=1), dtype="<f8")
     _fill(rows, np.array(position_at, dtype=np.int64), xyz.view(np.uint8).reshape(k, 2 * n, 24))
     return rows
+
+
+#: ``sensor_msgs/PointField`` of the map's cloud: name, offset, datatype (7 FLOAT32, 5 INT32)
+CLOUD_FIELDS = (("x", 0, 7), ("y", 4, 7), ("z", 8, 7), ("id", 12, 5))
+_POINT_STEP = 16
+
+
+def cloud_message(stamp_ns: int, frame_id: str, ids: NDArray[np.int64], positions: Array) -> bytes:
+    """``sensor_msgs/msg/PointCloud2`` of a map: one unordered row (``height`` 1) of
+    points ``x, y, z`` (float32: for display; the exact map is the ``LandmarkArray``) and
+    ``id`` (int32; an id outside int32 gets its index in ``ids``, as the markers' ids)."""
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    n = len(ids)
+    p = np.asarray(positions, dtype=np.float64).reshape(n, 3)
+    out = _Layout()
+    out.header(stamp_ns, frame_id)
+    out.put("2I", 1, n)  # height, width
+    out.put("I", len(CLOUD_FIELDS))
+    for name, offset, datatype in CLOUD_FIELDS:
+        out.string(name)
+        out.put("I", offset)
+        out.put("B", datatype)
+        out.put("I", 1)  # count
+    out.put("B", 0)  # is_bigendian
+    out.put("2I", _POINT_STEP, _POINT_STEP * n)  # point_step, row_step
+    points = np.zeros(n, dtype=[("xyz", "<f4", 3), ("id", "<i4")])
+    points["xyz"] = p
+    inside = (ids >= -_INT32) & (ids < _INT32)
+    points["id"] = np.where(inside, ids, np.arange(n))
+    out.put("I", _POINT_STEP * n)
+    out.buf += points.tobytes()
+    out.put("B", 1 if bool(np.isfinite(p).all()) else 0)  # is_dense
+    return bytes(out.buf)
 
 
 def path_message(

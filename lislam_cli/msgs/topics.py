@@ -1,6 +1,7 @@
 """The topics ``lislam run`` writes: one source for the writer, the reader and the docs."""
 
 __all__ = [
+    "CLOUD_TOPIC",
     "ERRORS_TOPIC",
     "IMU_BIAS_TOPIC",
     "INNOVATION_TOPIC",
@@ -35,6 +36,7 @@ TF_STATIC_TOPIC = "/tf_static"
 PATH_TOPIC = "/lislam/path"
 TRUTH_PATH_TOPIC = "/lislam/groundtruth/path"
 MARKERS_TOPIC = "/lislam/landmarks/markers"
+CLOUD_TOPIC = "/lislam/landmarks/cloud"  # PointCloud2 of the map, with the markers
 TRUTH_MARKERS_TOPIC = "/lislam/groundtruth/landmarks/markers"
 
 # the offline smoother's refinement (``smoother/``), beside the observer's

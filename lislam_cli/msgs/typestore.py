@@ -30,6 +30,7 @@ __all__ = [
     "OBSERVER_ERRORS",
     "ODOMETRY",
     "PATH",
+    "POINT_CLOUD2",
     "POSE_STAMPED",
     "TF_MESSAGE",
     "TRANSFORM_STAMPED",
@@ -50,6 +51,7 @@ TRANSFORM_STAMPED = "geometry_msgs/msg/TransformStamped"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 PATH = "nav_msgs/msg/Path"
+POINT_CLOUD2 = "sensor_msgs/msg/PointCloud2"
 # Third-party detection types (definitions in schemas/third_party/ros{1,2}/).
 FIDUCIAL_TRANSFORM_ARRAY = "fiducial_msgs/msg/FiducialTransformArray"
 APRILTAG_ROS_ARRAY = "apriltag_ros/msg/AprilTagDetectionArray"

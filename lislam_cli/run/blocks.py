@@ -33,12 +33,13 @@ from lislam_cli.core.frames import FrameTree, StaticTransform, Transform
 from lislam_cli.evaluation.alignment import FourDofSums
 from lislam_cli.evaluation.instant import InstantErrors
 from lislam_cli.evaluation.instant_batch import BlockErrors, MapSnapshots, block_errors
-from lislam_cli.inekf.blocks import InekfBlockEstimator
+from lislam_cli.inekf.blocks import InekfBlockEstimator, InekfBlockResult
 from lislam_cli.inekf.filter import HandoverSettings, InekfSettings
 from lislam_cli.logs.write import McapLogWriter
 from lislam_cli.msgs import cdr, cdr_batch, scene, typestore
 from lislam_cli.msgs.innovation import innovation_bytes
 from lislam_cli.msgs.topics import (
+    CLOUD_TOPIC,
     ERRORS_TOPIC,
     IMU_BIAS_TOPIC,
     INNOVATION_TOPIC,
@@ -284,8 +285,11 @@ class BlockRun:
         R, v, x = result.imu_R, result.imu_v, result.imu_x
         pose = cdr_batch.pose_stamped_rows(stamps, frame, R, x)
         body_v = np.einsum("kji,kj->ki", R, v)
+        rate = block.imu_values[:, :3]  # the raw gyro, or the estimator's corrected one
+        if isinstance(result, InekfBlockResult) and result.imu_angular_velocity is not None:
+            rate = result.imu_angular_velocity
         odometry = cdr_batch.odometry_rows(
-            stamps, frame, child, R, x, body_v, block.imu_values[:, :3],
+            stamps, frame, child, R, x, body_v, rate,
             result.imu_pose_covariance, result.imu_twist_covariance,
         )  # fmt: skip
         tf = cdr_batch.tf_rows(stamps, frame, child, R, x)
@@ -337,7 +341,18 @@ class BlockRun:
             self.writer.write_many_raw(topic, msgtype, t, payload, offsets)
 
     def _write_markers(self, frames: list[FrameResult]) -> None:
-        """``/lislam/landmarks/markers`` of ``frames``: one batch per run of equal maps' ids."""
+        """``/lislam/landmarks/markers`` of ``frames``: one batch per run of equal maps' ids;
+        ``/lislam/landmarks/cloud`` of the same maps, one batch."""
+        if frames:
+            t = np.array([f.correction.stamp_ns for f in frames if f.correction], dtype=np.int64)
+            items = [
+                scene.cloud_message(int(s), self.config.map_frame, f.ids, f.p)
+                for s, f in zip(t.tolist(), frames, strict=True)
+            ]
+            offsets = np.zeros(len(items) + 1, dtype=np.int64)
+            np.cumsum([len(b) for b in items], out=offsets[1:])
+            payload = np.frombuffer(b"".join(items), dtype=np.uint8)
+            self.writer.write_many_raw(CLOUD_TOPIC, typestore.POINT_CLOUD2, t, payload, offsets)
         lo = 0
         while lo < len(frames):
             hi = lo + 1

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lislam_cli.core.events import LandmarkFrame
-from lislam_cli.inekf.blocks import InekfBlockEstimator, InekfStart
+from lislam_cli.inekf.blocks import InekfBlockEstimator, InekfBlockResult, InekfStart
 from lislam_cli.inekf.filter import HandoverSettings, InekfSettings, InekfState
 from lislam_cli.observer.blocks import (
     FRAME,
@@ -138,11 +138,26 @@ def concat(parts: list[tuple[Block, BlockResult]], before: tuple[IdArray, Array]
     def cat(name: str) -> Array:
         return np.concatenate([getattr(r, name) for _, r in parts])
 
-    return BlockResult(
+    base = (
         cat("imu_R"), cat("imu_v"), cat("imu_x"), cat("query_R"), cat("query_v"),
         cat("query_x"), np.concatenate([r.query_valid for _, r in parts]),
         np.concatenate(qf).astype(np.int64), tuple(frames), before,
     )  # fmt: skip
+    if not any(isinstance(r, InekfBlockResult) for _, r in parts):
+        return BlockResult(*base)
+    # the filter's covariances and corrected rate; the observer's parts: zeros ("not
+    # estimated") and the raw gyro
+    pose, twist, rate = [], [], []
+    for b, r in parts:
+        k = len(b.imu_stamps)
+        zeros = np.zeros((k, 6, 6))
+        pose.append(zeros if r.imu_pose_covariance is None else r.imu_pose_covariance)
+        twist.append(zeros if r.imu_twist_covariance is None else r.imu_twist_covariance)
+        w = r.imu_angular_velocity if isinstance(r, InekfBlockResult) else None
+        rate.append(np.asarray(b.gyro, dtype=np.float64).reshape(k, 3) if w is None else w)
+    return InekfBlockResult(
+        *base, np.concatenate(pose), np.concatenate(twist), np.concatenate(rate)
+    )
 
 
 class HandoverBlockEstimator:

@@ -35,7 +35,9 @@ def _random_log() -> list[Event]:
 
 
 def _assert_same(a: BlockResult, b: BlockResult) -> None:
-    for name in ("imu_R", "imu_v", "imu_x", "query_R", "query_v", "query_x"):
+    names = ("imu_R", "imu_v", "imu_x", "query_R", "query_v", "query_x",
+             "imu_pose_covariance", "imu_twist_covariance", "imu_angular_velocity")  # fmt: skip
+    for name in names:
         _close(getattr(a, name), getattr(b, name))
     assert a.query_valid.tolist() == b.query_valid.tolist()
     assert a.query_frame.tolist() == b.query_frame.tolist()

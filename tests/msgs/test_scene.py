@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from numpy.typing import NDArray
@@ -110,3 +112,22 @@ def test_tf_message_holds_every_transform() -> None:
         q = t.transform.rotation
         assert [q.x, q.y, q.z, q.w] == quaternions_xyzw(R[k])[0].tolist()
     assert _canonical(scene.tf_message(0, []), schemas.TF_MESSAGE).transforms == []  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("n", [0, 1, 3, 7])
+def test_cloud_message_is_rosbags_bytes_with_a_point_per_landmark(frame: str, n: int) -> None:
+    rng = np.random.default_rng(n)
+    ids = rng.choice(np.array([0, 3, 17, 123456, 2**40, -5, 99]), n, replace=False)
+    p = rng.normal(size=(n, 3)) * 10
+    msg = _canonical(scene.cloud_message(1_700_000_000_5, frame, ids, p), schemas.POINT_CLOUD2)
+    m: Any = msg
+    assert m.header.frame_id == frame
+    assert (m.height, m.width, m.point_step, m.row_step) == (1, n, 16, 16 * n)
+    assert [(f.name, f.offset, f.datatype, f.count) for f in m.fields] == [
+        ("x", 0, 7, 1), ("y", 4, 7, 1), ("z", 8, 7, 1), ("id", 12, 5, 1)
+    ]  # fmt: skip
+    assert (m.is_bigendian, m.is_dense) == (False, True)
+    points = np.frombuffer(m.data.tobytes(), dtype=[("xyz", "<f4", 3), ("id", "<i4")])
+    np.testing.assert_allclose(points["xyz"], p, rtol=1e-7)
+    assert points["id"].tolist() == [i if abs(i) < 2**31 else j for j, i in enumerate(ids)]

@@ -36,6 +36,7 @@ NEW_TOPICS = {
     topics.TF_TOPIC: schemas.TF_MESSAGE,
     topics.TF_STATIC_TOPIC: schemas.TF_MESSAGE,
     topics.MARKERS_TOPIC: schemas.MARKER_ARRAY,
+    topics.CLOUD_TOPIC: schemas.POINT_CLOUD2,
     topics.TRUTH_MARKERS_TOPIC: schemas.MARKER_ARRAY,
     topics.PATH_TOPIC: schemas.PATH,
     topics.TRUTH_PATH_TOPIC: schemas.PATH,
@@ -187,6 +188,23 @@ def test_markers_show_every_estimated_landmark_with_its_id() -> None:
         if prev is not None:  # decimated, except when a landmark is added
             grew = len(lm) != len(maps[max(s for s in maps if s < t)].landmarks)
             assert grew or t - prev >= blocks.MARKER_PERIOD_NS
+
+
+def test_cloud_is_the_markers_map_as_points() -> None:
+    """``/lislam/landmarks/cloud``: at the markers' stamps, a float32 point and the id per
+    landmark of the map, in ``map``."""
+    msgs = _messages(_figure8(), [topics.CLOUD_TOPIC, topics.MARKERS_TOPIC, topics.LANDMARKS_TOPIC])
+    maps = dict(msgs[topics.LANDMARKS_TOPIC])
+    clouds = msgs[topics.CLOUD_TOPIC]
+    assert [t for t, _ in clouds] == [t for t, _ in msgs[topics.MARKERS_TOPIC]]
+    for t, c in clouds:
+        lm = maps[t].landmarks
+        assert c.header.frame_id == "map"
+        assert _ns(c.header.stamp) == t
+        pts = np.frombuffer(c.data.tobytes(), dtype=[("xyz", "<f4", 3), ("id", "<i4")])
+        assert pts["id"].tolist() == [x.id for x in lm]
+        xyz = [[x.position.x, x.position.y, x.position.z] for x in lm]
+        np.testing.assert_allclose(pts["xyz"], np.array(xyz).reshape(-1, 3), rtol=1e-6, atol=1e-6)
 
 
 def test_imu_bias_after_every_frame_ends_at_the_run_s_biases() -> None:
