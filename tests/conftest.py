@@ -11,6 +11,8 @@ import pytest
 from hypothesis import settings
 
 from lislam_cli.config.runconfig import RunConfig
+from lislam_cli.core import exact, jit
+from lislam_cli.logs.mcap_index import compile_scan
 from lislam_cli.observer.blocks import compile_core
 from lislam_cli.run import pipeline
 from lislam_cli.smoother import solve
@@ -21,7 +23,13 @@ settings.load_profile("lislam")
 
 @pytest.fixture(scope="session", autouse=True)
 def _compiled_core() -> None:
-    compile_core(RunConfig().observer)
+    """What ``lislam run``'s compile step compiles (``cli._compile``), once per session:
+    on a cold cache the in-process CLI tests would otherwise compile the record scan and
+    ``core.exact`` on first use, and print the CLI's "compiling" note into their output."""
+    with jit.compile_lock():
+        compile_core(RunConfig().observer)
+        compile_scan()
+        exact.warm()
 
 
 @pytest.fixture(scope="session", autouse=True)

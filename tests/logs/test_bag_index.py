@@ -117,7 +117,15 @@ def _sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-@pytest.mark.parametrize("kind", ["lislam", "fiducial", "apriltag", "vision"])
+# the lislam detections in the default run; the other types (the same chunk path, another
+# decoder each) in the slow run (test-time budget, issue 14)
+_SLOW = pytest.mark.slow
+
+
+@pytest.mark.parametrize(
+    "kind",
+    ["lislam", *(pytest.param(k, marks=_SLOW) for k in ("fiducial", "apriltag", "vision"))],
+)
 def test_chunked_run_writes_the_bytes_of_the_message_run(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kind: str
 ) -> None:

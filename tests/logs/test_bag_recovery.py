@@ -130,6 +130,7 @@ def test_damage_inside_the_index_loses_nothing(tmp_path: Path) -> None:
         assert not log.damage.partial
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_lislam_run_on_a_killed_recording_is_partial(tmp_path: Path) -> None:
     bag = tmp_path / "f8.bag"
     write_simulation(simulate(Figure8Scenario(duration=3.0, seed=2)), bag, fmt="ros1")

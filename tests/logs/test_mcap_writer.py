@@ -532,6 +532,7 @@ def test_log_writer_batches_and_singles_merge(tmp_path: Path) -> None:
         assert len(list(reader.messages())) == 7
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_log_writer_bounded_buffer(tmp_path: Path) -> None:
     """Single messages go out in chunks as they come (not all kept until the end)."""
     path = tmp_path / "out.mcap"

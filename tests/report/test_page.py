@@ -107,6 +107,7 @@ def test_report_without_ground_truth(tmp_path: Path) -> None:
     assert ev.ate == {}
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_report_directory_is_replaced_only_with_force(tmp_path: Path) -> None:
     target = tmp_path / "r"
     target.mkdir()

@@ -149,6 +149,7 @@ def _biases(path: Path) -> np.ndarray:
     return np.array(rows)
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_the_numpy_backend_writes_the_same_run(tmp_path: Path) -> None:
     """``backend: numpy`` (the reference observer) and the compiled core: the same
     trajectory and map in the output, to rounding."""

@@ -119,6 +119,7 @@ def test_smoothed_biases_are_imu_bias_messages(smoothed: Path) -> None:
     assert np.isfinite(rows).all()
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_errors_and_summary(log: Path, tmp_path: Path) -> None:
     result = run_log(log, tmp_path / "out.mcap", ON)
     s = result.smoothed
@@ -146,6 +147,7 @@ def test_without_the_smoother_nothing_changes(log: Path, tmp_path: Path) -> None
     assert "smoother" not in meta["config"]
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_export_and_report(smoothed: Path, tmp_path: Path) -> None:
     exported = export_tum(read_run(smoothed), tmp_path)
     assert exported.smoothed is not None
@@ -164,6 +166,7 @@ def test_export_and_report(smoothed: Path, tmp_path: Path) -> None:
     assert np.isfinite(ev.smoothed_map_error[next(iter(ev.smoothed_map_error))].rmse)
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_command_line(log: Path, tmp_path: Path) -> None:
     res = runner.invoke(app, ["run", str(log), "-o", str(tmp_path / "a.mcap")])
     assert res.exit_code == 0, res.output

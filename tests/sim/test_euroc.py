@@ -250,6 +250,7 @@ def test_real_v1_02_medium() -> None:
 # -- the command line -------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_simulate_euroc_and_run(tmp_path: Path) -> None:
     d = write_sequence(tmp_path)
     log = tmp_path / "semi.bag"

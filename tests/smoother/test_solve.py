@@ -35,6 +35,7 @@ def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_calibration_recovered(log: Path, tmp_path: Path) -> None:
     """A 3 deg error in the configured camera rotation and a 20 ms error in the detection
     stamps: the smoother finds both (within 0.2 deg and 2 ms)."""
@@ -94,6 +95,7 @@ def _ate(path: Path) -> tuple[float, float]:
     return ev.smoothed_ate[four].rmse, ev.smoothed_map_error[four].rmse
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_wrong_ids_do_not_bend_the_trajectory(log: Path, tmp_path: Path) -> None:
     fixed = {"enabled": True, "estimate_time_offset": False}  # one solve each (test time)
     config = config_from_dict({"smoother": fixed})
@@ -115,6 +117,7 @@ def test_wrong_ids_do_not_bend_the_trajectory(log: Path, tmp_path: Path) -> None
     assert _ate(tmp_path / "plain.mcap")[0] > 10 * a_bad  # without the kernel they bend it
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_no_convergence_keeps_the_observer(log: Path, tmp_path: Path) -> None:
     config = config_from_dict({"smoother": {"enabled": True, "max_iterations": 1}})
     result = run_log(log, tmp_path / "out.mcap", config)

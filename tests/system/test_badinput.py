@@ -253,6 +253,7 @@ def test_directory_and_unknown_format(tmp_path: Path, figure8: Path) -> None:
     assert "is a directory" in res.output, res.output
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_truncated_ros1_bag(figure8_bag: Path, tmp_path: Path) -> None:
     """A cut ROS 1 bag (its index at the end lost) is read record by record up to the
     last complete message (``logs.bag_recovery``): exit 5 and partial, exit 3 when nothing

@@ -111,6 +111,7 @@ def test_correct_rows_matches_reference(form: reference.ObserverForm, n: int) ->
             np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_docs_images_draws_the_layout_scene(tmp_path: Path) -> None:
     pytest.importorskip("matplotlib")
     script = ROOT / "benchmarks" / "docs_images.py"
@@ -124,6 +125,7 @@ def test_docs_images_draws_the_layout_scene(tmp_path: Path) -> None:
     assert "report screenshot not updated" in done.stdout
 
 
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_devset_runs_and_caches_its_logs(tmp_path: Path) -> None:
     """``benchmarks/devset.py`` on one short case: a row per start, the log built once."""
     script = str(ROOT / "benchmarks" / "devset.py")

@@ -258,7 +258,10 @@ def test_any_gains_match_reference_frame_by_frame(settings: ObserverSettings, se
 
 @pytest.mark.parametrize("form", list(ObserverForm))
 @pytest.mark.parametrize("init", list(LandmarkInit))
-@pytest.mark.parametrize("gravity", sorted(GRAVITIES))
+@pytest.mark.parametrize(
+    "gravity",  # ROS's (z up) in the default run, the others in the slow one (test-time budget)
+    [g if g == "-e3" else pytest.param(g, marks=pytest.mark.slow) for g in sorted(GRAVITIES)],
+)
 def test_defaults_match_reference(form: ObserverForm, init: LandmarkInit, gravity: str) -> None:
     """lislam's defaults (bias and gate on), with every form, init and gravity."""
     settings = replace(
