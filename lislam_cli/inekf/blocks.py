@@ -234,7 +234,8 @@ class _Reference:
         if not _finite(state.R, state.v, state.x, state.p):
             raise NonFiniteEstimateError(frame.stamp_ns, FRAME)
         correction = _correction(frame.stamp_ns, frame.ids, z, h, c.new_ids)
-        return FrameResult(correction, state.ids.copy(), state.p.copy())
+        bias = np.concatenate([state.b_g, state.b_a])
+        return FrameResult(correction, state.ids.copy(), state.p.copy(), bias)
 
     def run(self, block: Block) -> tuple[BlockResult, Array, Array]:
         k, q = len(block.imu_stamps), len(block.query_stamps)
@@ -379,6 +380,7 @@ class _Compiled:
         state_stamp = np.zeros(f_count, dtype=np.int64)
         snap = np.zeros((int(snap_off[-1]), 3))
         fail = np.zeros(1, dtype=np.int64)
+        frame_b = np.zeros((f_count, 6))
         status = compiled.block_loop(
             block.kinds, block.index, block.imu_stamps,
             np.ascontiguousarray(block.gyro, dtype=np.float64).reshape(k, 3),
@@ -389,7 +391,7 @@ class _Compiled:
             self.noise, self.g,
             out.imu_R, out.imu_v, out.imu_x, out.query_R, out.query_v, out.query_x,
             out.query_valid, out.query_frame, z, h, state_stamp, snap, fail, out.imu_P,
-            out.imu_bg,
+            out.imu_bg, frame_b,
         )  # fmt: skip
         if status != 0:
             e = int(fail[0])
@@ -410,7 +412,9 @@ class _Compiled:
             correction = _correction(int(state_stamp[j]), frame.ids, z[a:b].copy(), float(h[j]),
                                      new_ids)  # fmt: skip
             s0 = int(snap_off[j])
-            frames.append(FrameResult(correction, all_ids[:n], snap[s0 : s0 + n].copy()))
+            frames.append(
+                FrameResult(correction, all_ids[:n], snap[s0 : s0 + n].copy(), frame_b[j].copy())
+            )
             known = n
         return out.result(tuple(frames), before), out.imu_P, out.imu_bg
 

@@ -416,7 +416,7 @@ def block_loop(
     clock: Ints, noise: Array, g: Array,
     imu_R: Array, imu_v: Array, imu_x: Array, query_R: Array, query_v: Array, query_x: Array,
     query_valid: Bools, query_frame: Ints, z_out: Array, h_out: Array, state_stamp: Ints,
-    snap: Array, fail: Ints, imu_P: Array, imu_bg: Array,
+    snap: Array, fail: Ints, imu_P: Array, imu_bg: Array, frame_b: Array,
 ) -> int:  # fmt: skip
     """A block of events (``observer.blocks.Block`` order) through the filter, state in place.
 
@@ -424,7 +424,8 @@ def block_loop(
     propagates with the held input to its stamp and becomes the held input; a query
     propagates a copy of the mean; an applied frame propagates, then
     :func:`correct_frame`. ``imu_P`` (k, 15, 15) and ``imu_bg`` (k, 3) receive the robot
-    covariance and the gyro bias at every IMU sample. Returns 0, or 2 (not finite, or ``S``
+    covariance and the gyro bias at every IMU sample, ``frame_b`` (frames, 6) the biases
+    after every applied frame. Returns 0, or 2 (not finite, or ``S``
     not positive definite, at event ``fail[0]``).
     """
     last_frame = -1
@@ -482,6 +483,7 @@ def block_loop(
                 fail[0] = e
                 return 2
             clock[4] = n
+            frame_b[j] = b
             h_out[j] = (t - clock[1]) * 1e-9
             clock[1] = t
             state_stamp[j] = t

@@ -47,6 +47,9 @@ def _assert_same(a: BlockResult, b: BlockResult) -> None:
         assert fa.applied == fb.applied
         assert fa.ids.tolist() == fb.ids.tolist()
         _close(fa.p, fb.p)
+        assert (fa.bias is None) == (fb.bias is None) == (not fa.applied)
+        if fa.bias is not None and fb.bias is not None:
+            _close(fa.bias, fb.bias)
         if fa.correction is None or fb.correction is None:
             continue
         ca, cb = fa.correction, fb.correction

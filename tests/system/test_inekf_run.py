@@ -19,6 +19,7 @@ from lislam_cli.core import so3
 from lislam_cli.evaluation.output import quaternions_to_matrices, read_run
 from lislam_cli.msgs.topics import (
     ERRORS_TOPIC,
+    IMU_BIAS_TOPIC,
     LANDMARKS_TOPIC,
     ODOMETRY_TOPIC,
     POSE_TOPIC,
@@ -49,7 +50,7 @@ def test_lislam_run_with_the_inekf(figure8: Path, tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "RMS errors from 10 s after the first error on" in res.output
     run = read_run(out)
-    assert {POSE_TOPIC, ODOMETRY_TOPIC, LANDMARKS_TOPIC, ERRORS_TOPIC} <= {
+    assert {POSE_TOPIC, ODOMETRY_TOPIC, LANDMARKS_TOPIC, ERRORS_TOPIC, IMU_BIAS_TOPIC} <= {
         t.name for t in run.topics
     }
     meta = yaml.safe_load(run.info.config_yaml)
