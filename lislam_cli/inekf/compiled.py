@@ -252,6 +252,40 @@ def _world_noise(R: Array, C: Array, out: Array) -> None:
 
 
 @jit
+def retract_robot(
+    delta: Array, Q: Array, J: Array, Rn: Array, R: Array, v: Array, x: Array, b: Array
+) -> None:
+    """``X^ <- exp(delta_xi) X^`` on the robot and ``b^ <- b^ + delta_b``, in place, with
+    ``Q = exp(delta_R)``, ``J`` its left Jacobian and ``Rn = Q R`` (``rotation_step``)."""
+    R[:, :] = Rn
+    v0, x0 = v.copy(), x.copy()
+    for a in range(3):
+        v[a] = Q[a, 0] * v0[0] + Q[a, 1] * v0[1] + Q[a, 2] * v0[2]
+        x[a] = Q[a, 0] * x0[0] + Q[a, 1] * x0[1] + Q[a, 2] * x0[2]
+        for c in range(3):
+            v[a] += J[a, c] * delta[3 + c]
+            x[a] += J[a, c] * delta[6 + c]
+    for c in range(6):
+        b[c] += delta[9 + c]
+
+
+@jit
+def landmark_step(
+    p: Array, de: Array, delta: Array, Q: Array, J: Array, dxi: Array, d: Array
+) -> None:
+    """``d = p^ - p^+`` of a landmark retracted by ``exp(delta_xi)``: its Euclidean
+    correction ``de`` moved to ``xi_p = de + p^ x delta_R`` (``dxi``, scratch), then
+    ``p^+ = Q p^ + J xi_p``."""
+    dxi[0] = de[0] + p[1] * delta[2] - p[2] * delta[1]
+    dxi[1] = de[1] + p[2] * delta[0] - p[0] * delta[2]
+    dxi[2] = de[2] + p[0] * delta[1] - p[1] * delta[0]
+    for a in range(3):
+        new = Q[a, 0] * p[0] + Q[a, 1] * p[1] + Q[a, 2] * p[2]
+        new += J[a, 0] * dxi[0] + J[a, 1] * dxi[1] + J[a, 2] * dxi[2]
+        d[a] = p[a] - new
+
+
+@jit
 def _update(
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, n: int, rows: Ints, y: Array,
     sigma2: float, cov: Array, full: Bools, z: Array,
@@ -321,28 +355,12 @@ def _update(
     # retraction X^ <- exp(delta_xi) X^
     Q, J, Rn = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     rotation_step(delta[0], delta[1], delta[2], 1.0, R, Q, J, Rn)
-    R[:, :] = Rn
-    v0, x0 = v.copy(), x.copy()
-    for a in range(3):
-        v[a] = Q[a, 0] * v0[0] + Q[a, 1] * v0[1] + Q[a, 2] * v0[2]
-        x[a] = Q[a, 0] * x0[0] + Q[a, 1] * x0[1] + Q[a, 2] * x0[2]
-        for c in range(3):
-            v[a] += J[a, c] * delta[3 + c]
-            x[a] += J[a, c] * delta[6 + c]
-    for c in range(6):
-        b[c] += delta[9 + c]
+    retract_robot(delta, Q, J, Rn, R, v, x, b)
     D = np.empty((n, 3))  # p^ - p^+
     dxi = np.empty(3)
     for i in range(n):
         o = ROBOT + 3 * i
-        pi = p[i]
-        dxi[0] = delta[o] + pi[1] * delta[2] - pi[2] * delta[1]
-        dxi[1] = delta[o + 1] + pi[2] * delta[0] - pi[0] * delta[2]
-        dxi[2] = delta[o + 2] + pi[0] * delta[1] - pi[1] * delta[0]
-        for a in range(3):
-            new = Q[a, 0] * pi[0] + Q[a, 1] * pi[1] + Q[a, 2] * pi[2]
-            new += J[a, 0] * dxi[0] + J[a, 1] * dxi[1] + J[a, 2] * dxi[2]
-            D[i, a] = pi[a] - new
+        landmark_step(p[i], delta[o : o + 3], delta, Q, J, dxi, D[i])
         for a in range(3):
             p[i, a] -= D[i, a]
     # change of basis M P M^T, M: landmark rows += (p^ - p^+) x (attitude rows)

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lislam_cli.core.jit import HAVE_NUMBA, jit, refresh
-from lislam_cli.inekf.compiled import _cholesky_solve, propagate_step
+from lislam_cli.inekf.compiled import _cholesky_solve, landmark_step, propagate_step, retract_robot
 from lislam_cli.inekf.filter import ROBOT
 from lislam_cli.observer.compiled.kit import rotation_step
 
@@ -132,16 +132,7 @@ def _update_one(
             Cn = _mm(Pn, G.T.copy())
             Dn = D[j] - _mm(G, C[j].copy()) + _mm(G, Cn)
             de[:] = _mv(G, dr)
-        pj = p[j]
-        dxi[0] = de[0] + pj[1] * delta[2] - pj[2] * delta[1]
-        dxi[1] = de[1] + pj[2] * delta[0] - pj[0] * delta[2]
-        dxi[2] = de[2] + pj[0] * delta[1] - pj[1] * delta[0]
-        for a in range(3):
-            new = Q[a, 0] * pj[0] + Q[a, 1] * pj[1] + Q[a, 2] * pj[2]
-            new += J[a, 0] * dxi[0] + J[a, 1] * dxi[1] + J[a, 2] * dxi[2]
-            d[a] = new - pj[a]
-        for a in range(3):
-            d[a] = -d[a]
+        landmark_step(p[j], de, delta, Q, J, dxi, d)
         _hat(d, L)  # hat(p^ - p^+)
         CR = Cn[0:3, :].copy()
         LT = L.T.copy()
@@ -151,16 +142,7 @@ def _update_one(
         D[j] = 0.5 * (Dn + Dn.T)
         for a in range(3):
             p[j, a] -= d[a]
-    R[:, :] = Rn
-    v0, x0 = v.copy(), x.copy()
-    for a in range(3):
-        v[a] = Q[a, 0] * v0[0] + Q[a, 1] * v0[1] + Q[a, 2] * v0[2]
-        x[a] = Q[a, 0] * x0[0] + Q[a, 1] * x0[1] + Q[a, 2] * x0[2]
-        for c in range(3):
-            v[a] += J[a, c] * delta[3 + c]
-            x[a] += J[a, c] * delta[6 + c]
-    for c in range(6):
-        b[c] += delta[9 + c]
+    retract_robot(delta, Q, J, Rn, R, v, x, b)
     P[:, :] = Pn
     return True
 
