@@ -41,7 +41,8 @@ def _compiled(s: star.StarState, rows: np.ndarray, y: np.ndarray) -> None:
     z = np.zeros((len(rows), 3))
     starcompiled.correct_known(s.R.copy(), s.v.copy(), s.x.copy(), b, s.p.copy(), s.P.copy(),
                                s.C.copy(), s.D.copy(), s.M.copy(), len(s.ids), rows, y,
-                               SETTINGS.noise.landmark**2, np.inf, z)  # fmt: skip
+                               SETTINGS.noise.landmark**2, np.inf, z, np.empty((len(s.ids), 3, 15)),
+                               np.empty((len(s.ids), 3, 3)))  # fmt: skip
 
 
 def main() -> None:

@@ -228,6 +228,7 @@ class _Arrays:
         self.p = np.zeros((cap, 3))
         self.C, self.D = np.zeros((cap, 15, 3)), np.zeros((cap, 3, 3))
         self.p[: self.n], self.C[: self.n], self.D[: self.n] = s.p, s.C, s.D
+        self.G, self.W = np.zeros((cap, 3, 15)), np.zeros((cap, 3, 3))  # the frame's work
         self.P, self.M = s.P.copy(), s.M.copy()
         self.ids = [int(i) for i in s.ids.tolist()]
         self.rows = {i: j for j, i in enumerate(self.ids)}
@@ -272,7 +273,7 @@ class _Arrays:
         zk = np.zeros((len(rows), 3))
         starcompiled.correct_known(self.R, self.v, self.x, self.b, self.p, self.P, self.C,
                                    self.D, self.M, self.n, rows, np.ascontiguousarray(y[known]),
-                                   sigma**2, bound, zk)  # fmt: skip
+                                   sigma**2, bound, zk, self.G, self.W)  # fmt: skip
         z[known] = zk
         fresh = ids[~known]
         if len(fresh):
@@ -285,7 +286,7 @@ class _Arrays:
         k, n = len(ids), self.n
         if n + k > len(self.p):
             cap = max(n + k, 2 * len(self.p))
-            for name in ("p", "C", "D"):
+            for name in ("p", "C", "D", "G", "W"):
                 old = getattr(self, name)
                 new = np.zeros((cap, *old.shape[1:]))
                 new[:n] = old[:n]

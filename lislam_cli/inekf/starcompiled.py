@@ -1,11 +1,20 @@
 """The star-covariance filter of :mod:`.star`, compiled (numba): the same equations on
-flat arrays updated in place, equal to the reference to rounding (tests: 1e-7 over 30
-frames of 5 detections).
+flat arrays updated in place, equal to the reference to rounding (tests).
 
 State arrays: ``R`` (3, 3), ``v``, ``x`` (3), ``b`` (6), ``p`` (cap, 3), ``P`` (15, 15),
 ``C`` (cap, 15, 3), ``D`` (cap, 3, 3), ``M`` (15, 15); the first ``n`` landmark rows are
-used. Propagation is :func:`.compiled.propagate_step` (robot block, ``M <- Phi M``); a
-frame first applies ``M`` to the stored cross blocks (:func:`flush_cross`).
+used. Propagation is :func:`.compiled.propagate_step` (robot block, ``M <- Phi M``).
+
+A frame works in the tree's own coordinates, ``e_j = G_j e_r + w_j`` with
+``G_j = C_j^T P^-1`` and ``W_j = cov(w_j) = D_j - G_j C_j`` (work arrays ``G`` (cap, 3,
+15), ``W`` (cap, 3, 3)): a detection of landmark ``i`` leaves every other ``W_j``
+unchanged and moves ``G_j`` only by the basis change of the retraction,
+``G_j <- G_j + [hat(p^_j - p^_j+) | 0]`` — exactly the reference's ``C_j <- P' G_j^T``,
+``D_j <- D_j - G_j C_j + G_j P' G_j^T`` and basis change, with ``C_j = P G_j^T``,
+``D_j = W_j + G_j P G_j^T`` read back once at the end of the frame. A detection costs
+``O(1)`` matrix work plus ~80 flops per landmark (its mean shift ``G_j delta_r``); the
+frame adds ``O(n)`` 15x3 work twice (into and out of the tree's coordinates). No array is
+allocated per landmark or per detection.
 """
 
 from __future__ import annotations
@@ -25,10 +34,19 @@ __all__ = ["HAVE_NUMBA", "SOURCES", "correct_known", "flush_cross", "propagate_s
 Array = NDArray[np.float64]
 Ints = NDArray[np.int64]
 
+N = ROBOT + 3  # the joint (robot, landmark i)
+
 
 @jit
 def flush_cross(C: Array, M: Array, n: int) -> None:
-    """``C_j <- M C_j`` for the first ``n`` landmarks, ``M <- I``."""
+    """``C_j <- M C_j`` for the first ``n`` landmarks, ``M <- I`` (nothing when ``M = I``)."""
+    eye = True
+    for a in range(ROBOT):
+        for c in range(ROBOT):
+            if M[a, c] != (1.0 if a == c else 0.0):
+                eye = False
+    if eye:
+        return
     T = np.empty((ROBOT, 3))
     for j in range(n):
         for a in range(ROBOT):
@@ -44,106 +62,210 @@ def flush_cross(C: Array, M: Array, n: int) -> None:
 
 
 @jit
-def _mm(A: Array, B: Array) -> Array:
-    """``A @ B`` (numba's matmul needs scipy's BLAS; lislam's kernels loop)."""
-    r, k, c = A.shape[0], A.shape[1], B.shape[1]
-    out = np.zeros((r, c))
-    for i in range(r):
-        for q in range(k):
-            f = A[i, q]
+def _lu(A: Array, piv: Ints) -> bool:
+    """``A <- L\\U`` with partial pivoting (LAPACK's ``getrf``, as ``np.linalg.solve``);
+    False when singular."""
+    n = A.shape[0]
+    for k in range(n):
+        best, at = abs(A[k, k]), k
+        for r in range(k + 1, n):
+            if abs(A[r, k]) > best:
+                best, at = abs(A[r, k]), r
+        piv[k] = at
+        if not best > 0.0:
+            return False
+        r = piv[k]
+        if r != k:
+            for c in range(n):
+                A[k, c], A[r, c] = A[r, c], A[k, c]
+        inv = 1.0 / A[k, k]
+        for r in range(k + 1, n):
+            f = A[r, k] * inv
+            A[r, k] = f
             if f != 0.0:
-                for j in range(c):
-                    out[i, j] += f * B[q, j]
-    return out
+                for c in range(k + 1, n):
+                    A[r, c] -= f * A[k, c]
+    return True
 
 
 @jit
-def _mv(A: Array, w: Array) -> Array:
-    out = np.zeros(A.shape[0])
-    for i in range(A.shape[0]):
-        for q in range(A.shape[1]):
-            out[i] += A[i, q] * w[q]
-    return out
+def _lu_solve(A: Array, piv: Ints, B: Array) -> None:
+    """``B <- A^-1 B`` (``B`` (n, 3)) with the factor of :func:`_lu`."""
+    n = A.shape[0]
+    for k in range(n):
+        r = piv[k]
+        if r != k:
+            for c in range(3):
+                B[k, c], B[r, c] = B[r, c], B[k, c]
+    for i in range(n):
+        for k in range(i):
+            f = A[i, k]
+            if f != 0.0:
+                for c in range(3):
+                    B[i, c] -= f * B[k, c]
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            f = A[i, k]
+            if f != 0.0:
+                for c in range(3):
+                    B[i, c] -= f * B[k, c]
+        inv = 1.0 / A[i, i]
+        for c in range(3):
+            B[i, c] *= inv
 
 
 @jit
-def _hat(w: Array, out: Array) -> None:
-    out[0, 0], out[0, 1], out[0, 2] = 0.0, -w[2], w[1]
-    out[1, 0], out[1, 1], out[1, 2] = w[2], 0.0, -w[0]
-    out[2, 0], out[2, 1], out[2, 2] = -w[1], w[0], 0.0
+def _to_tree(
+    P: Array, Cj: Array, Dj: Array, F: Array, piv: Ints, ok: bool, X: Array, Gj: Array,
+    Wj: Array,
+) -> None:  # fmt: skip
+    """``G_j = C_j^T P^-1``, ``W_j = D_j - G_j C_j`` (symmetric) with ``F``, ``piv`` the
+    LU factor of ``P`` (``ok``: it exists; else NaN, as the reference's singular solve
+    would fail); ``X`` (15, 3) scratch."""
+    if not ok:
+        Gj[:, :] = np.nan
+        Wj[:, :] = np.nan
+        return
+    X[:, :] = Cj
+    _lu_solve(F, piv, X)
+    for a in range(3):
+        for k in range(ROBOT):
+            Gj[a, k] = X[k, a]
+    for a in range(3):
+        for c in range(a, 3):
+            s = 0.0
+            for k in range(ROBOT):
+                s += Gj[a, k] * Cj[k, c]
+            Wa = 0.5 * (Dj[a, c] + Dj[c, a]) - s
+            Wj[a, c] = Wa
+            Wj[c, a] = Wa
+
+
+@jit
+def _from_tree(P: Array, Gj: Array, Wj: Array, Cj: Array, Dj: Array) -> None:
+    """``C_j = P G_j^T``, ``D_j = W_j + G_j C_j`` (symmetric)."""
+    for k in range(ROBOT):
+        for c in range(3):
+            s = 0.0
+            for q in range(ROBOT):
+                s += P[k, q] * Gj[c, q]
+            Cj[k, c] = s
+    for a in range(3):
+        for c in range(a, 3):
+            s = 0.0
+            for k in range(ROBOT):
+                s += Gj[a, k] * Cj[k, c]
+            d = Wj[a, c] + s
+            Dj[a, c] = d
+            Dj[c, a] = d
 
 
 @jit
 def _update_one(
-    R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, C: Array, D: Array, n: int,
-    i: int, y: Array, sigma2: float, bound: float, z: Array,
+    R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, C: Array, D: Array,
+    G: Array, W: Array, n: int, i: int, y: Array, sigma2: float, bound: float, z: Array,
+    Sj: Array, HS: Array, S: Array, X: Array, U: Array, delta: Array, Q: Array, J: Array,
+    Rn: Array, de: Array, dxi: Array, d: Array, F: Array, piv: Ints, Y: Array,
 ) -> bool:  # fmt: skip
-    """:meth:`.star._Work.update` in place (``M`` already flushed); ``z`` the innovation."""
-    d = np.empty(3)
+    """:meth:`.star._Work.update` in the tree's coordinates (``G``, ``W``), in place;
+    ``z`` the innovation; False when not applied (gated, or ``S`` not positive definite)."""
     for a in range(3):
         z[a] = R[a, 0] * y[0] + R[a, 1] * y[1] + R[a, 2] * y[2] - (p[i, a] - x[a])
-    N = ROBOT + 3
-    Sj = np.zeros((N, N))
-    Sj[:ROBOT, :ROBOT] = P
-    Sj[:ROBOT, ROBOT:] = C[i]
-    Sj[ROBOT:, :ROBOT] = C[i].T
-    Sj[ROBOT:, ROBOT:] = D[i]
-    H = np.zeros((3, N))
-    hp = np.empty((3, 3))
-    _hat(p[i], hp)
-    H[:, 0:3] = hp
+    # the joint (robot, i): C_i = P G_i^T, D_i = W_i + G_i C_i
+    Ci = Sj[:ROBOT, ROBOT:]
+    for k in range(ROBOT):
+        for c in range(ROBOT):
+            Sj[k, c] = P[k, c]
+        for c in range(3):
+            s = 0.0
+            for q in range(ROBOT):
+                s += P[k, q] * G[i, c, q]
+            Ci[k, c] = s
+            Sj[ROBOT + c, k] = s
     for a in range(3):
-        H[a, 6 + a] = -1.0
-        H[a, ROBOT + a] = 1.0
-    HS = _mm(H, Sj)  # (3, N)
-    S = _mm(HS, H.T.copy())
+        for c in range(a, 3):
+            s = 0.0
+            for k in range(ROBOT):
+                s += G[i, a, k] * Ci[k, c]
+            Sj[ROBOT + a, ROBOT + c] = W[i, a, c] + s
+            Sj[ROBOT + c, ROBOT + a] = W[i, a, c] + s
+    # H = [hat(p_i), 0, -I, 0, 0 | I]: HS = H Sj, S = HS H^T + sigma^2 I
+    p0, p1, p2 = p[i, 0], p[i, 1], p[i, 2]
+    for c in range(N):
+        s0, s1, s2 = Sj[0, c], Sj[1, c], Sj[2, c]
+        HS[0, c] = -p2 * s1 + p1 * s2 - Sj[6, c] + Sj[ROBOT, c]
+        HS[1, c] = p2 * s0 - p0 * s2 - Sj[7, c] + Sj[ROBOT + 1, c]
+        HS[2, c] = -p1 * s0 + p0 * s1 - Sj[8, c] + Sj[ROBOT + 2, c]
     for a in range(3):
+        h0, h1, h2 = HS[a, 0], HS[a, 1], HS[a, 2]
+        S[a, 0] = -p2 * h1 + p1 * h2 - HS[a, 6] + HS[a, ROBOT]
+        S[a, 1] = p2 * h0 - p0 * h2 - HS[a, 7] + HS[a, ROBOT + 1]
+        S[a, 2] = -p1 * h0 + p0 * h1 - HS[a, 8] + HS[a, ROBOT + 2]
         S[a, a] += sigma2
-    Sinv = np.zeros((3, N + 1))  # S^-1 [H Sj | z]
-    Sinv[:, :N] = HS
-    Sinv[:, N] = z
-    if not _cholesky_solve(S.copy(), Sinv):
+    for a in range(3):
+        for c in range(N):
+            X[a, c] = HS[a, c]
+        X[a, N] = z[a]
+    Y[0:3, 0:3] = S  # Cholesky overwrites its matrix: S is kept for K S K^T
+    if not _cholesky_solve(Y[0:3, 0:3], X):
         return False
-    if not (z[0] * Sinv[0, N] + z[1] * Sinv[1, N] + z[2] * Sinv[2, N]) <= bound:
+    if not (z[0] * X[0, N] + z[1] * X[1, N] + z[2] * X[2, N]) <= bound:
         return False
-    K = Sinv[:, :N].T.copy()  # (N, 3)
-    A = np.eye(N) - _mm(K, H)
-    Sig = _mm(_mm(A, Sj), A.T.copy()) + sigma2 * _mm(K, K.T.copy())
-    delta = _mv(K, z)
-    Pn = 0.5 * (Sig[:ROBOT, :ROBOT] + Sig[:ROBOT, :ROBOT].T)
-    # the other landmarks through the tree: G_j = C_j^T P^-1
-    Cf = np.empty((ROBOT, 3 * n))
-    for j in range(n):
-        Cf[:, 3 * j : 3 * j + 3] = C[j]
-    X = Cf  # P^-1 C, (15, 3n)
-    _cholesky_solve(P.copy(), X)
-    Q, J, Rn = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    # K = X[:, :N]^T; Joseph's form expanded: Sig = Sj - K HS - HS^T K^T + K S K^T
+    for a in range(3):
+        for c in range(N):
+            U[a, c] = S[a, 0] * X[0, c] + S[a, 1] * X[1, c] + S[a, 2] * X[2, c]
+    for r in range(N):
+        for c in range(r, N):
+            s = Sj[r, c]
+            for a in range(3):
+                s += X[a, r] * (U[a, c] - HS[a, c]) - HS[a, r] * X[a, c]
+            Sj[r, c] = s
+            Sj[c, r] = s
+        delta[r] = X[0, r] * z[0] + X[1, r] * z[1] + X[2, r] * z[2]
+    for k in range(ROBOT):
+        for c in range(ROBOT):
+            P[k, c] = Sj[k, c]
     rotation_step(delta[0], delta[1], delta[2], 1.0, R, Q, J, Rn)
-    dr = delta[:ROBOT].copy()
-    de, dxi, L = np.empty(3), np.empty(3), np.empty((3, 3))
+    # every other landmark: mean G_j delta_r, then the basis change G_j += [hat(d) | 0]
     for j in range(n):
         if j == i:
-            Cn = Sig[:ROBOT, ROBOT:].copy()
-            Dn = Sig[ROBOT:, ROBOT:].copy()
-            for a in range(3):
-                de[a] = delta[ROBOT + a]
-        else:
-            G = X[:, 3 * j : 3 * j + 3].T.copy()  # (3, 15)
-            Cn = _mm(Pn, G.T.copy())
-            Dn = D[j] - _mm(G, C[j].copy()) + _mm(G, Cn)
-            de[:] = _mv(G, dr)
+            continue
+        for a in range(3):
+            s = 0.0
+            for k in range(ROBOT):
+                s += G[j, a, k] * delta[k]
+            de[a] = s
         landmark_step(p[j], de, delta, Q, J, dxi, d)
-        _hat(d, L)  # hat(p^ - p^+)
-        CR = Cn[0:3, :].copy()
-        LT = L.T.copy()
-        Dn = Dn + _mm(L, CR) + _mm(CR.T.copy(), LT) + _mm(_mm(L, Pn[0:3, 0:3].copy()), LT)
-        Cn = Cn + _mm(Pn[:, 0:3].copy(), LT)
-        C[j] = Cn
-        D[j] = 0.5 * (Dn + Dn.T)
+        G[j, 0, 1] -= d[2]
+        G[j, 0, 2] += d[1]
+        G[j, 1, 0] += d[2]
+        G[j, 1, 2] -= d[0]
+        G[j, 2, 0] -= d[1]
+        G[j, 2, 1] += d[0]
         for a in range(3):
             p[j, a] -= d[a]
+    # landmark i: G_i = Sig_li P'^-1 + [hat(d) | 0], W_i = Sig_ii - Sig_li P'^-1 Sig_il
+    for a in range(3):
+        de[a] = delta[ROBOT + a]
+    landmark_step(p[i], de, delta, Q, J, dxi, d)
+    for k in range(ROBOT):
+        for c in range(ROBOT):
+            F[k, c] = P[k, c]
+    ok = _lu(F, piv)
+    for a in range(3):
+        for c in range(3):
+            D[i, a, c] = Sj[ROBOT + a, ROBOT + c]
+    _to_tree(P, Sj[:ROBOT, ROBOT:], D[i], F, piv, ok, Y, G[i], W[i])
+    G[i, 0, 1] -= d[2]
+    G[i, 0, 2] += d[1]
+    G[i, 1, 0] += d[2]
+    G[i, 1, 2] -= d[0]
+    G[i, 2, 0] -= d[1]
+    G[i, 2, 1] += d[0]
+    for a in range(3):
+        p[i, a] -= d[a]
     retract_robot(delta, Q, J, Rn, R, v, x, b)
-    P[:, :] = Pn
     return True
 
 
@@ -151,12 +273,30 @@ def _update_one(
 def correct_known(
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, C: Array, D: Array,
     M: Array, n: int, rows: Ints, y: Array, sigma2: float, bound: float, z: Array,
+    G: Array, W: Array,
 ) -> None:  # fmt: skip
     """The known landmarks ``rows`` of a frame, one detection at a time (``y[k]`` of
-    ``rows[k]``; ``z[k]`` its innovation before its update)."""
+    ``rows[k]``; ``z[k]`` its innovation before its update); ``G``, ``W`` (at least
+    ``n`` rows) the work arrays of the tree's coordinates. The small scratch (the joint
+    ``Sj``, ``H Sj``, ``S``, ``S^-1 [H Sj | z]``, the LU factor of ``P``, ...) is allocated
+    once per frame."""
     flush_cross(C, M, n)
+    if rows.shape[0] == 0:
+        return
+    Sj, HS, S = np.empty((N, N)), np.empty((3, N)), np.empty((3, 3))
+    X, U, delta = np.empty((3, N + 1)), np.empty((3, N)), np.empty(N)
+    Q, J, Rn = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    de, dxi, d = np.empty(3), np.empty(3), np.empty(3)
+    F, piv, Y = np.empty((ROBOT, ROBOT)), np.empty(ROBOT, dtype=np.int64), np.empty((ROBOT, 3))
+    F[:, :] = P
+    ok = _lu(F, piv)
+    for j in range(n):
+        _to_tree(P, C[j], D[j], F, piv, ok, Y, G[j], W[j])
     for k in range(rows.shape[0]):
-        _update_one(R, v, x, b, p, P, C, D, n, rows[k], y[k], sigma2, bound, z[k])
+        _update_one(R, v, x, b, p, P, C, D, G, W, n, rows[k], y[k], sigma2, bound, z[k],
+                    Sj, HS, S, X, U, delta, Q, J, Rn, de, dxi, d, F, piv, Y)  # fmt: skip
+    for j in range(n):
+        _from_tree(P, G[j], W[j], C[j], D[j])
 
 
 _HERE = Path(__file__).resolve().parent
@@ -169,4 +309,5 @@ SOURCES = (
 )
 
 if HAVE_NUMBA:  # pragma: no cover - depends on the environment
-    refresh((flush_cross, _mm, _mv, _hat, _update_one, correct_known), SOURCES)
+    refresh((flush_cross, _lu, _lu_solve, _to_tree, _from_tree, _update_one, correct_known),
+            SOURCES)  # fmt: skip

@@ -28,6 +28,7 @@ def test_frames_equal_the_reference() -> None:
     R, v, x = s.R.copy(), s.v.copy(), s.x.copy()
     b = np.concatenate([s.b_g, s.b_a])
     p, P, C, D, M = s.p.copy(), s.P.copy(), s.C.copy(), s.D.copy(), s.M.copy()
+    G, W = np.zeros((12, 3, 15)), np.zeros((12, 3, 3))
     noise = compiled.pack_noise(SETTINGS.noise)
     g = ROS_GRAVITY.vector
     for f in range(30):
@@ -42,7 +43,7 @@ def test_frames_equal_the_reference() -> None:
         s, c = star.correct(s, rows, y, SETTINGS)
         z = np.zeros((5, 3))
         starcompiled.correct_known(R, v, x, b, p, P, C, D, M, 12, rows, y,
-                                   SETTINGS.noise.landmark**2, np.inf, z)  # fmt: skip
+                                   SETTINGS.noise.landmark**2, np.inf, z, G, W)  # fmt: skip
         np.testing.assert_allclose(z, c.innovations, rtol=1e-7, atol=1e-7)
     for a, r in ((R, s.R), (v, s.v), (x, s.x), (b[:3], s.b_g), (b[3:], s.b_a), (p, s.p),
                  (P, s.P), (D, s.D)):  # fmt: skip
