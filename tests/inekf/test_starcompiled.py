@@ -53,6 +53,46 @@ def test_frames_equal_the_reference() -> None:
     )
 
 
+def _arrays(s: star.StarState) -> list[np.ndarray]:
+    b = np.concatenate([s.b_g, s.b_a])
+    return [a.copy() for a in (s.R, s.v, s.x, b, s.p, s.P, s.C, s.D, s.M)]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_one_frame_equals_the_reference_to_1e_9(seed: int) -> None:
+    """From the same state (propagated: ``M`` not the identity), one frame of a random
+    subset of the landmarks in a random order, some gated out: the compiled frame (in
+    the tree's coordinates ``G``, ``W``) is the reference's to 1e-9 (relative)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 30))
+    landmarks = rng.uniform(-4.0, 4.0, (n, 3))
+    s = star.initial_state(0, SETTINGS, so3.exp(rng.normal(0.0, 0.5, 3)))
+    s, _ = star.correct(s, np.arange(n), landmarks + 0.01 * rng.standard_normal((n, 3)),
+                        SETTINGS)  # fmt: skip
+    for _ in range(20):
+        gyro, accel = rng.normal(0.0, 0.5, 3), -ROS_GRAVITY.vector + rng.normal(0.0, 1.0, 3)
+        s = star.propagate(s, gyro, accel, s.stamp_ns + 5_000_000, SETTINGS)
+    m = int(rng.integers(1, n + 1))
+    rows = rng.permutation(n)[:m].astype(np.int64)
+    y = landmarks[rows] - np.array([0.1, 0.0, 0.2]) + 0.01 * rng.standard_normal((m, 3))
+    y[0] += 0.5  # an outlier: rejected by the gate
+    gated = star.StarSettings(SETTINGS.noise, gate=0.999)
+    for settings in (SETTINGS, gated):
+        ref, c = star.correct(s, rows, y, settings)
+        R, v, x, b, p, P, C, D, M = _arrays(s)
+        z = np.zeros((m, 3))
+        G, W = np.full((n + 3, 3, 15), np.nan), np.full((n + 3, 3, 3), np.nan)
+        bound = np.inf if settings.gate == 1.0 else star.chi2_3(settings.gate)
+        starcompiled.correct_known(R, v, x, b, p, P, C, D, M, n, rows, y,
+                                   SETTINGS.noise.landmark**2, bound, z, G, W)  # fmt: skip
+        MC = np.einsum("ab,nbc->nac", M, C)
+        refC = np.einsum("ab,nbc->nac", ref.M, ref.C)
+        for a, r in ((z, c.innovations), (R, ref.R), (v, ref.v), (x, ref.x),
+                     (b, np.concatenate([ref.b_g, ref.b_a])), (p, ref.p), (P, ref.P),
+                     (MC, refC), (D, ref.D)):  # fmt: skip
+            np.testing.assert_allclose(a, r, rtol=0.0, atol=1e-9 * float(np.abs(r).max()))
+
+
 def test_block_estimator_backends_agree() -> None:
     sim = simulate(Figure8Scenario(duration=4.0, seed=5))
     events = list(sim.events())
