@@ -5,8 +5,10 @@
 A map of ``n`` landmarks, ``m`` of them seen in every frame, the robot at rest: the numpy
 reference (``inekf.star.correct``) and the dense invariant EKF's (``inekf.filter.correct``)
 and the star's compiled frame (``inekf.starcompiled.correct_known``, numba) in
-microseconds per frame and frames per second. The star's update is ``O(n)`` per
-detection (``O(n m)`` per frame), the dense one ``O(n^2 m)``.
+microseconds per frame and frames per second. The star's reference update is ``O(n)``
+per detection (``O(n m)`` per frame); the compiled one ``O(n)`` per frame (two 15x3
+conversions per landmark) plus ~80 flops per landmark and detection; the dense one
+``O(n^2 m)``.
 """
 
 from __future__ import annotations
