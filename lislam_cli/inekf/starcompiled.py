@@ -11,9 +11,10 @@ A frame works in the tree's own coordinates, ``e_j = G_j e_r + w_j`` with
 unchanged and moves ``G_j`` only by the basis change of the retraction,
 ``G_j <- G_j + [hat(p^_j - p^_j+) | 0]`` — exactly the reference's ``C_j <- P' G_j^T``,
 ``D_j <- D_j - G_j C_j + G_j P' G_j^T`` and basis change, with ``C_j = P G_j^T``,
-``D_j = W_j + G_j P G_j^T`` read back once at the end of the frame. A detection costs
-``O(1)`` matrix work plus ~80 flops per landmark (its mean shift ``G_j delta_r``); the
-frame adds ``O(n)`` 15x3 work twice (into and out of the tree's coordinates). No array is
+``D_j = W_j + G_j P G_j^T`` read back once at the end of the frame. The detected
+landmark's own update needs no 18x18 joint either (:func:`_update_one`). A detection costs
+``O(1)`` 3x15 work plus ~80 flops per landmark (its mean shift ``G_j delta_r``); the frame
+adds ``O(n)`` 15x3 work twice (into and out of the tree's coordinates). No array is
 allocated per landmark or per detection.
 """
 
@@ -162,80 +163,122 @@ def _from_tree(P: Array, Gj: Array, Wj: Array, Cj: Array, Dj: Array) -> None:
 
 @jit
 def _update_one(
-    R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, C: Array, D: Array,
-    G: Array, W: Array, n: int, i: int, y: Array, sigma2: float, bound: float, z: Array,
-    Sj: Array, HS: Array, S: Array, X: Array, U: Array, delta: Array, Q: Array, J: Array,
-    Rn: Array, de: Array, dxi: Array, d: Array, F: Array, piv: Ints, Y: Array,
+    R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, G: Array, W: Array, n: int,
+    i: int, y: Array, sigma2: float, bound: float, z: Array, Hp: Array, HP: Array, S: Array,
+    X: Array, U: Array, V: Array, delta: Array, Q: Array, J: Array, Rn: Array, de: Array,
+    dxi: Array, d: Array, F: Array,
 ) -> bool:  # fmt: skip
     """:meth:`.star._Work.update` in the tree's coordinates (``G``, ``W``), in place;
-    ``z`` the innovation; False when not applied (gated, or ``S`` not positive definite)."""
+    ``z`` the innovation; False when not applied (gated, or ``S`` not positive definite).
+
+    With ``e_i = G_i e_r + w_i`` the detection is ``z = H' e_r + w_i + n``,
+    ``H' = H_r + G_i``: the robot's update is Kalman's with ``H'`` and noise
+    ``R' = W_i + sigma^2 I`` (the joint's ``S`` and gains, Joseph's form expanded), and
+    ``w_i`` given ``(e_r, z)`` has mean ``W_i R'^-1 (z - H' e_r)`` and covariance
+    ``W_i - W_i R'^-1 W_i``: ``G_i <- G_i - W_i R'^-1 H'``, ``W_i <- W_i - W_i R'^-1 W_i``,
+    ``delta_i = G_i delta_r + W_i R'^-1 (z - H' delta_r)``."""
     for a in range(3):
         z[a] = R[a, 0] * y[0] + R[a, 1] * y[1] + R[a, 2] * y[2] - (p[i, a] - x[a])
-    # the joint (robot, i): C_i = P G_i^T, D_i = W_i + G_i C_i
-    Ci = Sj[:ROBOT, ROBOT:]
-    for k in range(ROBOT):
+    # H' = [hat(p_i), 0, -I, 0, 0] + G_i;  HP = H' P;  S = HP H'^T + W_i + sigma^2 I
+    for a in range(3):
+        for k in range(ROBOT):
+            Hp[a, k] = G[i, a, k]
+        Hp[a, 6 + a] -= 1.0
+    p0, p1, p2 = p[i, 0], p[i, 1], p[i, 2]
+    Hp[0, 1] -= p2
+    Hp[0, 2] += p1
+    Hp[1, 0] += p2
+    Hp[1, 2] -= p0
+    Hp[2, 0] -= p1
+    Hp[2, 1] += p0
+    for a in range(3):
         for c in range(ROBOT):
-            Sj[k, c] = P[k, c]
+            HP[a, c] = 0.0
+        for k in range(ROBOT):
+            f = Hp[a, k]
+            for c in range(ROBOT):
+                HP[a, c] += f * P[k, c]
+    for a in range(3):
+        for c in range(3):
+            s = W[i, a, c]
+            for k in range(ROBOT):
+                s += HP[a, k] * Hp[c, k]
+            S[a, c] = s
+        S[a, a] += sigma2
+    for a in range(3):  # X = S^-1 [HP | z]
+        for c in range(ROBOT):
+            X[a, c] = HP[a, c]
+        X[a, ROBOT] = z[a]
+    for a in range(3):
+        for c in range(3):
+            F[a, c] = S[a, c]  # Cholesky overwrites its matrix: S is kept for K S K^T
+    if not _cholesky_solve(F[0:3, 0:3], X):
+        return False
+    if not (z[0] * X[0, ROBOT] + z[1] * X[1, ROBOT] + z[2] * X[2, ROBOT]) <= bound:
+        return False
+    for k in range(ROBOT):  # delta_r = K z, K = X[:, :15]^T
+        delta[k] = X[0, k] * z[0] + X[1, k] * z[1] + X[2, k] * z[2]
+    # V = R'^-1 [z - H' delta_r | H' | W_i]
+    for a in range(3):
+        s = z[a]
+        for k in range(ROBOT):
+            s -= Hp[a, k] * delta[k]
+        V[a, 0] = s
+        for k in range(ROBOT):
+            V[a, 1 + k] = Hp[a, k]
+        for c in range(3):
+            V[a, 1 + ROBOT + c] = W[i, a, c]
+            F[a, c] = W[i, a, c]
+        F[a, a] += sigma2
+    if not _cholesky_solve(F[0:3, 0:3], V):
+        return False
+    # P <- P - K HP - HP^T K^T + K S K^T
+    for a in range(3):
+        for c in range(ROBOT):
+            U[a, c] = S[a, 0] * X[0, c] + S[a, 1] * X[1, c] + S[a, 2] * X[2, c] - HP[a, c]
+    for r in range(ROBOT):
+        for c in range(r, ROBOT):
+            s = P[r, c]
+            for a in range(3):
+                s += X[a, r] * U[a, c] - HP[a, r] * X[a, c]
+            P[r, c] = s
+            P[c, r] = s
+    # landmark i: delta_i, then G_i, W_i (W_i R'^-1 = (R'^-1 W_i)^T: both symmetric)
+    for a in range(3):
+        s = 0.0
+        for k in range(ROBOT):
+            s += G[i, a, k] * delta[k]
+        for c in range(3):
+            s += W[i, a, c] * V[c, 0]
+        delta[ROBOT + a] = s
+    for a in range(3):
+        for k in range(ROBOT):
+            s = 0.0
+            for c in range(3):
+                s += W[i, a, c] * V[c, 1 + k]
+            G[i, a, k] -= s
+    for a in range(3):
         for c in range(3):
             s = 0.0
-            for q in range(ROBOT):
-                s += P[k, q] * G[i, c, q]
-            Ci[k, c] = s
-            Sj[ROBOT + c, k] = s
+            for q in range(3):
+                s += W[i, a, q] * V[q, 1 + ROBOT + c]
+            F[a, c] = W[i, a, c] - s
     for a in range(3):
-        for c in range(a, 3):
-            s = 0.0
-            for k in range(ROBOT):
-                s += G[i, a, k] * Ci[k, c]
-            Sj[ROBOT + a, ROBOT + c] = W[i, a, c] + s
-            Sj[ROBOT + c, ROBOT + a] = W[i, a, c] + s
-    # H = [hat(p_i), 0, -I, 0, 0 | I]: HS = H Sj, S = HS H^T + sigma^2 I
-    p0, p1, p2 = p[i, 0], p[i, 1], p[i, 2]
-    for c in range(N):
-        s0, s1, s2 = Sj[0, c], Sj[1, c], Sj[2, c]
-        HS[0, c] = -p2 * s1 + p1 * s2 - Sj[6, c] + Sj[ROBOT, c]
-        HS[1, c] = p2 * s0 - p0 * s2 - Sj[7, c] + Sj[ROBOT + 1, c]
-        HS[2, c] = -p1 * s0 + p0 * s1 - Sj[8, c] + Sj[ROBOT + 2, c]
-    for a in range(3):
-        h0, h1, h2 = HS[a, 0], HS[a, 1], HS[a, 2]
-        S[a, 0] = -p2 * h1 + p1 * h2 - HS[a, 6] + HS[a, ROBOT]
-        S[a, 1] = p2 * h0 - p0 * h2 - HS[a, 7] + HS[a, ROBOT + 1]
-        S[a, 2] = -p1 * h0 + p0 * h1 - HS[a, 8] + HS[a, ROBOT + 2]
-        S[a, a] += sigma2
-    for a in range(3):
-        for c in range(N):
-            X[a, c] = HS[a, c]
-        X[a, N] = z[a]
-    Y[0:3, 0:3] = S  # Cholesky overwrites its matrix: S is kept for K S K^T
-    if not _cholesky_solve(Y[0:3, 0:3], X):
-        return False
-    if not (z[0] * X[0, N] + z[1] * X[1, N] + z[2] * X[2, N]) <= bound:
-        return False
-    # K = X[:, :N]^T; Joseph's form expanded: Sig = Sj - K HS - HS^T K^T + K S K^T
-    for a in range(3):
-        for c in range(N):
-            U[a, c] = S[a, 0] * X[0, c] + S[a, 1] * X[1, c] + S[a, 2] * X[2, c]
-    for r in range(N):
-        for c in range(r, N):
-            s = Sj[r, c]
-            for a in range(3):
-                s += X[a, r] * (U[a, c] - HS[a, c]) - HS[a, r] * X[a, c]
-            Sj[r, c] = s
-            Sj[c, r] = s
-        delta[r] = X[0, r] * z[0] + X[1, r] * z[1] + X[2, r] * z[2]
-    for k in range(ROBOT):
-        for c in range(ROBOT):
-            P[k, c] = Sj[k, c]
+        for c in range(3):
+            W[i, a, c] = 0.5 * (F[a, c] + F[c, a])
     rotation_step(delta[0], delta[1], delta[2], 1.0, R, Q, J, Rn)
-    # every other landmark: mean G_j delta_r, then the basis change G_j += [hat(d) | 0]
+    # every landmark: the mean (G_j delta_r for j != i), then the basis change
+    # G_j += [hat(p^_j - p^_j+) | 0]
     for j in range(n):
         if j == i:
-            continue
-        for a in range(3):
-            s = 0.0
-            for k in range(ROBOT):
-                s += G[j, a, k] * delta[k]
-            de[a] = s
+            for a in range(3):
+                de[a] = delta[ROBOT + a]
+        else:
+            for a in range(3):
+                s = 0.0
+                for k in range(ROBOT):
+                    s += G[j, a, k] * delta[k]
+                de[a] = s
         landmark_step(p[j], de, delta, Q, J, dxi, d)
         G[j, 0, 1] -= d[2]
         G[j, 0, 2] += d[1]
@@ -245,26 +288,6 @@ def _update_one(
         G[j, 2, 1] += d[0]
         for a in range(3):
             p[j, a] -= d[a]
-    # landmark i: G_i = Sig_li P'^-1 + [hat(d) | 0], W_i = Sig_ii - Sig_li P'^-1 Sig_il
-    for a in range(3):
-        de[a] = delta[ROBOT + a]
-    landmark_step(p[i], de, delta, Q, J, dxi, d)
-    for k in range(ROBOT):
-        for c in range(ROBOT):
-            F[k, c] = P[k, c]
-    ok = _lu(F, piv)
-    for a in range(3):
-        for c in range(3):
-            D[i, a, c] = Sj[ROBOT + a, ROBOT + c]
-    _to_tree(P, Sj[:ROBOT, ROBOT:], D[i], F, piv, ok, Y, G[i], W[i])
-    G[i, 0, 1] -= d[2]
-    G[i, 0, 2] += d[1]
-    G[i, 1, 0] += d[2]
-    G[i, 1, 2] -= d[0]
-    G[i, 2, 0] -= d[1]
-    G[i, 2, 1] += d[0]
-    for a in range(3):
-        p[i, a] -= d[a]
     retract_robot(delta, Q, J, Rn, R, v, x, b)
     return True
 
@@ -277,15 +300,14 @@ def correct_known(
 ) -> None:  # fmt: skip
     """The known landmarks ``rows`` of a frame, one detection at a time (``y[k]`` of
     ``rows[k]``; ``z[k]`` its innovation before its update); ``G``, ``W`` (at least
-    ``n`` rows) the work arrays of the tree's coordinates. The small scratch (the joint
-    ``Sj``, ``H Sj``, ``S``, ``S^-1 [H Sj | z]``, the LU factor of ``P``, ...) is allocated
-    once per frame."""
+    ``n`` rows) the work arrays of the tree's coordinates. The small scratch (``H'``,
+    ``H' P``, ``S``, the solves, the LU factor of ``P``, ...) is allocated once per frame."""
     flush_cross(C, M, n)
     if rows.shape[0] == 0:
         return
-    Sj, HS, S = np.empty((N, N)), np.empty((3, N)), np.empty((3, 3))
-    X, U, delta = np.empty((3, N + 1)), np.empty((3, N)), np.empty(N)
-    Q, J, Rn = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    Hp, HP, S = np.empty((3, ROBOT)), np.empty((3, ROBOT)), np.empty((3, 3))
+    X, U, V = np.empty((3, ROBOT + 1)), np.empty((3, ROBOT)), np.empty((3, ROBOT + 4))
+    delta, Q, J, Rn = np.empty(N), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     de, dxi, d = np.empty(3), np.empty(3), np.empty(3)
     F, piv, Y = np.empty((ROBOT, ROBOT)), np.empty(ROBOT, dtype=np.int64), np.empty((ROBOT, 3))
     F[:, :] = P
@@ -293,8 +315,8 @@ def correct_known(
     for j in range(n):
         _to_tree(P, C[j], D[j], F, piv, ok, Y, G[j], W[j])
     for k in range(rows.shape[0]):
-        _update_one(R, v, x, b, p, P, C, D, G, W, n, rows[k], y[k], sigma2, bound, z[k],
-                    Sj, HS, S, X, U, delta, Q, J, Rn, de, dxi, d, F, piv, Y)  # fmt: skip
+        _update_one(R, v, x, b, p, P, G, W, n, rows[k], y[k], sigma2, bound, z[k], Hp, HP, S,
+                    X, U, V, delta, Q, J, Rn, de, dxi, d, F)  # fmt: skip
     for j in range(n):
         _from_tree(P, G[j], W[j], C[j], D[j])
 
