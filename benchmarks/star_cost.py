@@ -37,14 +37,23 @@ def _per_call(f: Callable[[], object], seconds: float) -> float:
             return spent / calls
 
 
-def _compiled(s: star.StarState, rows: np.ndarray, y: np.ndarray) -> None:
+def _tree(s: star.StarState) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``P_ref``, ``M``, ``G``, ``W`` of the compiled kernels (``starcompiled``) for ``s``."""
+    n = len(s.ids)
+    Pref, M, G, W = np.zeros((15, 15)), s.M.copy(), np.zeros((n, 3, 15)), np.zeros((n, 3, 3))
+    starcompiled.from_blocks(s.P.copy(), s.C, s.D, M, n, Pref, G, W)
+    return Pref, M, G, W
+
+
+def _compiled(s: star.StarState, tree: tuple[np.ndarray, ...], rows: np.ndarray,
+              y: np.ndarray) -> None:  # fmt: skip
     """One frame of known landmarks by the compiled kernel (on copies of the state)."""
     b = np.concatenate([s.b_g, s.b_a])
     z = np.zeros((len(rows), 3))
+    Pref, M, G, W = (a.copy() for a in tree)
     starcompiled.correct_known(s.R.copy(), s.v.copy(), s.x.copy(), b, s.p.copy(), s.P.copy(),
-                               s.C.copy(), s.D.copy(), s.M.copy(), len(s.ids), rows, y,
-                               SETTINGS.noise.landmark**2, np.inf, z, np.empty((len(s.ids), 3, 15)),
-                               np.empty((len(s.ids), 3, 3)))  # fmt: skip
+                               Pref, M, G, W, len(s.ids), rows, y, SETTINGS.noise.landmark**2,
+                               np.inf, z)  # fmt: skip
 
 
 def main() -> None:
@@ -61,6 +70,11 @@ def main() -> None:
         p = rng.uniform([1.0, -3.0, -1.0], [5.0, 3.0, 2.0], (n, 3))
         ids = np.arange(n, dtype=np.int64)
         s = star.correct(star.initial_state(0, SETTINGS), ids, p, SETTINGS)[0]
+        tree = _tree(s)  # the compiled filter's form, before one IMU sample at rest:
+        # a frame pays, as in a run, for the transitions since the last one (M != I)
+        up = SETTINGS.noise.gravity.vector
+        s = star.propagate(s, np.zeros(3), -up, 5_000_000, SETTINGS)
+        tree = (tree[0], s.M.copy(), tree[2], tree[3])
         d = dense.correct(dense.initial_state(0, SETTINGS.noise), ids, p, SETTINGS.noise)[0]
         for m in args.m:
             if m > n:
@@ -69,7 +83,7 @@ def main() -> None:
             seen = ids[:m]
             t_s = _per_call(partial(star.correct, s, seen, y, SETTINGS), args.seconds)
             t_d = _per_call(partial(dense.correct, d, seen, y, SETTINGS.noise), args.seconds)
-            t_c = _per_call(partial(_compiled, s, seen, y), args.seconds)
+            t_c = _per_call(partial(_compiled, s, tree, seen, y), args.seconds)
             print(f"| {n} | {m} | {t_s * 1e6:.0f} | {t_d * 1e6:.0f} | {t_c * 1e6:.1f} "
                   f"| {1.0 / t_c:.0f} |")  # fmt: skip
 

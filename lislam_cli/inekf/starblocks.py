@@ -226,10 +226,12 @@ class _Arrays:
         self.n = len(s.ids)
         cap = max(16, self.n)
         self.p = np.zeros((cap, 3))
-        self.C, self.D = np.zeros((cap, 15, 3)), np.zeros((cap, 3, 3))
-        self.p[: self.n], self.C[: self.n], self.D[: self.n] = s.p, s.C, s.D
-        self.G, self.W = np.zeros((cap, 3, 15)), np.zeros((cap, 3, 3))  # the frame's work
-        self.P, self.M = s.P.copy(), s.M.copy()
+        self.p[: self.n] = s.p
+        # the covariance in the tree's coordinates (starcompiled): G, W relative to Pref, M
+        self.G, self.W = np.zeros((cap, 3, 15)), np.zeros((cap, 3, 3))
+        self.P, self.M, self.Pref = s.P.copy(), s.M.copy(), np.zeros((15, 15))
+        starcompiled.from_blocks(self.P, np.ascontiguousarray(s.C), np.ascontiguousarray(s.D),
+                                 self.M, self.n, self.Pref, self.G, self.W)  # fmt: skip
         self.ids = [int(i) for i in s.ids.tolist()]
         self.rows = {i: j for j, i in enumerate(self.ids)}
 
@@ -238,10 +240,12 @@ class _Arrays:
 
     def state(self, stamp: int) -> star.StarState:
         n = self.n
+        C, D = np.zeros((n, 15, 3)), np.zeros((n, 3, 3))
+        starcompiled.to_blocks(self.Pref, self.G, self.W, n, C, D)
         return star.StarState(
             stamp, self.R.copy(), self.v.copy(), self.x.copy(), self.b[:3].copy(),
             self.b[3:].copy(), self.ids_array(), self.p[:n].copy(), self.P.copy(),
-            self.C[:n].copy(), self.D[:n].copy(), self.M.copy(),
+            C, D, self.M.copy(),
         )  # fmt: skip
 
     def propagate(self, held: tuple[Array, Array], stamp: int, g: Array, noise: Array) -> None:
@@ -271,9 +275,9 @@ class _Arrays:
         rows = np.array([self.rows[int(i)] for i in ids[known].tolist()], dtype=np.int64)
         z = np.zeros((m, 3))
         zk = np.zeros((len(rows), 3))
-        starcompiled.correct_known(self.R, self.v, self.x, self.b, self.p, self.P, self.C,
-                                   self.D, self.M, self.n, rows, np.ascontiguousarray(y[known]),
-                                   sigma**2, bound, zk, self.G, self.W)  # fmt: skip
+        starcompiled.correct_known(self.R, self.v, self.x, self.b, self.p, self.P, self.Pref,
+                                   self.M, self.G, self.W, self.n, rows,
+                                   np.ascontiguousarray(y[known]), sigma**2, bound, zk)  # fmt: skip
         z[known] = zk
         fresh = ids[~known]
         if len(fresh):
@@ -281,23 +285,21 @@ class _Arrays:
         return z, fresh
 
     def _augment(self, ids: IdArray, ys: Array, sigma: float) -> None:
-        """:meth:`.star._Work.augment` (``M`` is the identity after a frame's flush)."""
-        starcompiled.flush_cross(self.C, self.M, self.n)
+        """:meth:`.star._Work.augment` after a frame (``M = I``, ``P_ref = P``): the cross
+        block ``P F^T`` and own block ``F P F^T + s^2 I`` are ``G = F``, ``W = s^2 I``."""
         k, n = len(ids), self.n
         if n + k > len(self.p):
             cap = max(n + k, 2 * len(self.p))
-            for name in ("p", "C", "D", "G", "W"):
+            for name in ("p", "G", "W"):
                 old = getattr(self, name)
                 new = np.zeros((cap, *old.shape[1:]))
                 new[:n] = old[:n]
                 setattr(self, name, new)
         p_new = self.x + ys @ self.R.T
         for j in range(k):
-            F = np.zeros((3, 15))
-            F[:, 0:3], F[:, 6:9] = -so3.hat(p_new[j]), np.eye(3)
-            self.C[n + j] = self.P @ F.T
-            FPF = F @ self.P @ F.T
-            self.D[n + j] = 0.5 * (FPF + FPF.T) + sigma**2 * np.eye(3)
+            self.G[n + j] = 0.0
+            self.G[n + j, :, 0:3], self.G[n + j, :, 6:9] = -so3.hat(p_new[j]), np.eye(3)
+            self.W[n + j] = sigma**2 * np.eye(3)
             self.p[n + j] = p_new[j]
             self.rows[int(ids[j])] = n + j
             self.ids.append(int(ids[j]))

@@ -1,21 +1,21 @@
 """The star-covariance filter of :mod:`.star`, compiled (numba): the same equations on
 flat arrays updated in place, equal to the reference to rounding (tests).
 
-State arrays: ``R`` (3, 3), ``v``, ``x`` (3), ``b`` (6), ``p`` (cap, 3), ``P`` (15, 15),
-``C`` (cap, 15, 3), ``D`` (cap, 3, 3), ``M`` (15, 15); the first ``n`` landmark rows are
-used. Propagation is :func:`.compiled.propagate_step` (robot block, ``M <- Phi M``).
+The covariance is kept in the tree's own coordinates, ``e_j = G_j e_r + w_j``: ``G``
+(cap, 3, 15) and ``W = cov(w_j)`` (cap, 3, 3), relative to a robot block ``P_ref``
+(15, 15) and the transitions ``M`` (15, 15) since: the reference's blocks are
+``C_j = P_ref G_j^T`` (cross block ``M C_j``) and ``D_j = W_j + G_j P_ref G_j^T``
+(:func:`to_blocks`, :func:`from_blocks`). Other arrays: ``R`` (3, 3), ``v``, ``x`` (3),
+``b`` (6), ``p`` (cap, 3), ``P`` (15, 15); the first ``n`` landmark rows are used.
+Propagation is :func:`.compiled.propagate_step` (robot block, ``M <- Phi M``).
 
-A frame works in the tree's own coordinates, ``e_j = G_j e_r + w_j`` with
-``G_j = C_j^T P^-1`` and ``W_j = cov(w_j) = D_j - G_j C_j`` (work arrays ``G`` (cap, 3,
-15), ``W`` (cap, 3, 3)): a detection of landmark ``i`` leaves every other ``W_j``
+A frame first moves every landmark to the current ``P`` (:func:`rebase`: ``O(n)``, 15x3
+work per landmark). A detection of landmark ``i`` then leaves every other ``W_j``
 unchanged and moves ``G_j`` only by the basis change of the retraction,
 ``G_j <- G_j + [hat(p^_j - p^_j+) | 0]`` — exactly the reference's ``C_j <- P' G_j^T``,
-``D_j <- D_j - G_j C_j + G_j P' G_j^T`` and basis change, with ``C_j = P G_j^T``,
-``D_j = W_j + G_j P G_j^T`` read back once at the end of the frame. The detected
-landmark's own update needs no 18x18 joint either (:func:`_update_one`). A detection costs
-``O(1)`` 3x15 work plus ~80 flops per landmark (its mean shift ``G_j delta_r``); the frame
-adds ``O(n)`` 15x3 work twice (into and out of the tree's coordinates). No array is
-allocated per landmark or per detection.
+``D_j <- D_j - G_j C_j + G_j P' G_j^T`` and basis change — and needs no 18x18 joint for
+landmark ``i`` either (:func:`_update_one`): ``O(1)`` 3x15 work plus ~80 flops per landmark
+(its mean shift ``G_j delta_r``). No array is allocated per landmark or per detection.
 """
 
 from __future__ import annotations
@@ -30,7 +30,16 @@ from lislam_cli.inekf.compiled import _cholesky_solve, landmark_step, propagate_
 from lislam_cli.inekf.filter import ROBOT
 from lislam_cli.observer.compiled.kit import rotation_step
 
-__all__ = ["HAVE_NUMBA", "SOURCES", "correct_known", "flush_cross", "propagate_step"]
+__all__ = [
+    "HAVE_NUMBA",
+    "SOURCES",
+    "correct_known",
+    "flush_cross",
+    "from_blocks",
+    "propagate_step",
+    "rebase",
+    "to_blocks",
+]
 
 Array = NDArray[np.float64]
 Ints = NDArray[np.int64]
@@ -91,27 +100,27 @@ def _lu(A: Array, piv: Ints) -> bool:
 
 @jit
 def _lu_solve(A: Array, piv: Ints, B: Array) -> None:
-    """``B <- A^-1 B`` (``B`` (n, 3)) with the factor of :func:`_lu`."""
-    n = A.shape[0]
+    """``B <- A^-1 B`` with the factor of :func:`_lu`."""
+    n, cols = A.shape[0], B.shape[1]
     for k in range(n):
         r = piv[k]
         if r != k:
-            for c in range(3):
+            for c in range(cols):
                 B[k, c], B[r, c] = B[r, c], B[k, c]
     for i in range(n):
         for k in range(i):
             f = A[i, k]
             if f != 0.0:
-                for c in range(3):
+                for c in range(cols):
                     B[i, c] -= f * B[k, c]
     for i in range(n - 1, -1, -1):
         for k in range(i + 1, n):
             f = A[i, k]
             if f != 0.0:
-                for c in range(3):
+                for c in range(cols):
                     B[i, c] -= f * B[k, c]
         inv = 1.0 / A[i, i]
-        for c in range(3):
+        for c in range(cols):
             B[i, c] *= inv
 
 
@@ -143,22 +152,117 @@ def _to_tree(
 
 
 @jit
-def _from_tree(P: Array, Gj: Array, Wj: Array, Cj: Array, Dj: Array) -> None:
-    """``C_j = P G_j^T``, ``D_j = W_j + G_j C_j`` (symmetric)."""
-    for k in range(ROBOT):
-        for c in range(3):
-            s = 0.0
-            for q in range(ROBOT):
-                s += P[k, q] * Gj[c, q]
-            Cj[k, c] = s
-    for a in range(3):
-        for c in range(a, 3):
-            s = 0.0
+def to_blocks(Pref: Array, G: Array, W: Array, n: int, C: Array, D: Array) -> None:
+    """The stored blocks of the first ``n`` landmarks (cross block ``M C_j``):
+    ``C_j = P_ref G_j^T``, ``D_j = W_j + G_j C_j`` (symmetric)."""
+    for j in range(n):
+        for k in range(ROBOT):
+            for c in range(3):
+                s = 0.0
+                for q in range(ROBOT):
+                    s += Pref[k, q] * G[j, c, q]
+                C[j, k, c] = s
+        for a in range(3):
+            for c in range(a, 3):
+                s = 0.0
+                for k in range(ROBOT):
+                    s += G[j, a, k] * C[j, k, c]
+                d = W[j, a, c] + s
+                D[j, a, c] = d
+                D[j, c, a] = d
+
+
+@jit
+def from_blocks(
+    P: Array, C: Array, D: Array, M: Array, n: int, Pref: Array, G: Array, W: Array
+) -> None:
+    """The tree's coordinates of the stored blocks (``C``, ``D`` untouched; ``M`` set to
+    the identity, ``P_ref`` to ``P``): ``G_j = (M C_j)^T P^-1``, ``W_j = D_j - G_j M C_j``."""
+    F, piv = np.empty((ROBOT, ROBOT)), np.empty(ROBOT, dtype=np.int64)
+    X, MC = np.empty((ROBOT, 3)), np.empty((ROBOT, 3))
+    F[:, :] = P
+    ok = _lu(F, piv)
+    for j in range(n):
+        for a in range(ROBOT):
+            for c in range(3):
+                s = 0.0
+                for k in range(ROBOT):
+                    s += M[a, k] * C[j, k, c]
+                MC[a, c] = s
+        _to_tree(P, MC, D[j], F, piv, ok, X, G[j], W[j])
+    Pref[:, :] = P
+    M[:, :] = 0.0
+    for a in range(ROBOT):
+        M[a, a] = 1.0
+
+
+@jit
+def rebase(P: Array, Pref: Array, M: Array, G: Array, W: Array, n: int) -> None:
+    """The tree's coordinates after propagation: with ``X = P^-1 M P_ref``,
+    ``G_j <- G_j X^T`` (``= (M P_ref G_j^T)^T P^-1``) and ``W_j <- W_j + G_j B G_j^T``,
+    ``B = P_ref - (M P_ref)^T X`` (what the tree loses to the process noise); then
+    ``P_ref <- P``, ``M <- I``. Nothing when ``M = I`` and ``P_ref = P``."""
+    same = True
+    for a in range(ROBOT):
+        for c in range(ROBOT):
+            if M[a, c] != (1.0 if a == c else 0.0) or Pref[a, c] != P[a, c]:
+                same = False
+    if same:
+        return
+    MP, X = np.empty((ROBOT, ROBOT)), np.empty((ROBOT, ROBOT))
+    F, piv = np.empty((ROBOT, ROBOT)), np.empty(ROBOT, dtype=np.int64)
+    B, GB, Gn = np.empty((ROBOT, ROBOT)), np.empty((3, ROBOT)), np.empty((3, ROBOT))
+    for a in range(ROBOT):
+        for c in range(ROBOT):
+            MP[a, c] = 0.0
+        for k in range(ROBOT):
+            f = M[a, k]
+            if f != 0.0:
+                for c in range(ROBOT):
+                    MP[a, c] += f * Pref[k, c]
+    X[:, :] = MP
+    F[:, :] = P
+    if not _lu(F, piv):
+        G[:n] = np.nan
+        W[:n] = np.nan
+        return
+    _lu_solve(F, piv, X)
+    for a in range(ROBOT):
+        for c in range(a, ROBOT):
+            s1, s2 = 0.0, 0.0
             for k in range(ROBOT):
-                s += Gj[a, k] * Cj[k, c]
-            d = Wj[a, c] + s
-            Dj[a, c] = d
-            Dj[c, a] = d
+                s1 += MP[k, a] * X[k, c]
+                s2 += MP[k, c] * X[k, a]
+            e = Pref[a, c] - 0.5 * (s1 + s2)
+            B[a, c] = e
+            B[c, a] = e
+    for j in range(n):
+        for a in range(3):
+            for c in range(ROBOT):
+                GB[a, c] = 0.0
+                Gn[a, c] = 0.0
+            for q in range(ROBOT):
+                f = G[j, a, q]
+                for c in range(ROBOT):
+                    GB[a, c] += f * B[q, c]
+            for k in range(ROBOT):
+                s = 0.0
+                for q in range(ROBOT):
+                    s += G[j, a, q] * X[k, q]
+                Gn[a, k] = s
+        for a in range(3):
+            for c in range(a, 3):
+                s = 0.0
+                for k in range(ROBOT):
+                    s += GB[a, k] * G[j, c, k]
+                e = W[j, a, c] + s
+                W[j, a, c] = e
+                W[j, c, a] = e
+        G[j] = Gn
+    Pref[:, :] = P
+    M[:, :] = 0.0
+    for a in range(ROBOT):
+        M[a, a] = 1.0
 
 
 @jit
@@ -212,7 +316,7 @@ def _update_one(
     for a in range(3):
         for c in range(3):
             F[a, c] = S[a, c]  # Cholesky overwrites its matrix: S is kept for K S K^T
-    if not _cholesky_solve(F[0:3, 0:3], X):
+    if not _cholesky_solve(F, X):
         return False
     if not (z[0] * X[0, ROBOT] + z[1] * X[1, ROBOT] + z[2] * X[2, ROBOT]) <= bound:
         return False
@@ -230,7 +334,7 @@ def _update_one(
             V[a, 1 + ROBOT + c] = W[i, a, c]
             F[a, c] = W[i, a, c]
         F[a, a] += sigma2
-    if not _cholesky_solve(F[0:3, 0:3], V):
+    if not _cholesky_solve(F, V):
         return False
     # P <- P - K HP - HP^T K^T + K S K^T
     for a in range(3):
@@ -294,31 +398,24 @@ def _update_one(
 
 @jit
 def correct_known(
-    R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, C: Array, D: Array,
-    M: Array, n: int, rows: Ints, y: Array, sigma2: float, bound: float, z: Array,
-    G: Array, W: Array,
+    R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, Pref: Array, M: Array,
+    G: Array, W: Array, n: int, rows: Ints, y: Array, sigma2: float, bound: float, z: Array,
 ) -> None:  # fmt: skip
     """The known landmarks ``rows`` of a frame, one detection at a time (``y[k]`` of
-    ``rows[k]``; ``z[k]`` its innovation before its update); ``G``, ``W`` (at least
-    ``n`` rows) the work arrays of the tree's coordinates. The small scratch (``H'``,
-    ``H' P``, ``S``, the solves, the LU factor of ``P``, ...) is allocated once per frame."""
-    flush_cross(C, M, n)
+    ``rows[k]``; ``z[k]`` its innovation before its update), after :func:`rebase`; then
+    ``P_ref = P``. The small scratch (``H'``, ``H' P``, ``S``, the solves) is allocated
+    once per frame."""
+    rebase(P, Pref, M, G, W, n)
     if rows.shape[0] == 0:
         return
     Hp, HP, S = np.empty((3, ROBOT)), np.empty((3, ROBOT)), np.empty((3, 3))
     X, U, V = np.empty((3, ROBOT + 1)), np.empty((3, ROBOT)), np.empty((3, ROBOT + 4))
     delta, Q, J, Rn = np.empty(N), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    de, dxi, d = np.empty(3), np.empty(3), np.empty(3)
-    F, piv, Y = np.empty((ROBOT, ROBOT)), np.empty(ROBOT, dtype=np.int64), np.empty((ROBOT, 3))
-    F[:, :] = P
-    ok = _lu(F, piv)
-    for j in range(n):
-        _to_tree(P, C[j], D[j], F, piv, ok, Y, G[j], W[j])
+    de, dxi, d, F = np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3))
     for k in range(rows.shape[0]):
         _update_one(R, v, x, b, p, P, G, W, n, rows[k], y[k], sigma2, bound, z[k], Hp, HP, S,
                     X, U, V, delta, Q, J, Rn, de, dxi, d, F)  # fmt: skip
-    for j in range(n):
-        _from_tree(P, G[j], W[j], C[j], D[j])
+    Pref[:, :] = P
 
 
 _HERE = Path(__file__).resolve().parent
@@ -331,5 +428,5 @@ SOURCES = (
 )
 
 if HAVE_NUMBA:  # pragma: no cover - depends on the environment
-    refresh((flush_cross, _lu, _lu_solve, _to_tree, _from_tree, _update_one, correct_known),
-            SOURCES)  # fmt: skip
+    refresh((flush_cross, _lu, _lu_solve, _to_tree, to_blocks, from_blocks, rebase, _update_one,
+             correct_known), SOURCES)  # fmt: skip

@@ -28,7 +28,8 @@ def test_frames_equal_the_reference() -> None:
     R, v, x = s.R.copy(), s.v.copy(), s.x.copy()
     b = np.concatenate([s.b_g, s.b_a])
     p, P, C, D, M = s.p.copy(), s.P.copy(), s.C.copy(), s.D.copy(), s.M.copy()
-    G, W = np.zeros((12, 3, 15)), np.zeros((12, 3, 3))
+    G, W, Pref = np.zeros((12, 3, 15)), np.zeros((12, 3, 3)), np.zeros((15, 15))
+    starcompiled.from_blocks(P, C, D, M, 12, Pref, G, W)
     noise = compiled.pack_noise(SETTINGS.noise)
     g = ROS_GRAVITY.vector
     for f in range(30):
@@ -42,9 +43,10 @@ def test_frames_equal_the_reference() -> None:
         y = (landmarks[rows] - np.array([0.1, 0.0, 0.2])) + 0.01 * rng.standard_normal((5, 3))
         s, c = star.correct(s, rows, y, SETTINGS)
         z = np.zeros((5, 3))
-        starcompiled.correct_known(R, v, x, b, p, P, C, D, M, 12, rows, y,
-                                   SETTINGS.noise.landmark**2, np.inf, z, G, W)  # fmt: skip
+        starcompiled.correct_known(R, v, x, b, p, P, Pref, M, G, W, 12, rows, y,
+                                   SETTINGS.noise.landmark**2, np.inf, z)  # fmt: skip
         np.testing.assert_allclose(z, c.innovations, rtol=1e-7, atol=1e-7)
+    starcompiled.to_blocks(Pref, G, W, 12, C, D)
     for a, r in ((R, s.R), (v, s.v), (x, s.x), (b[:3], s.b_g), (b[3:], s.b_a), (p, s.p),
                  (P, s.P), (D, s.D)):  # fmt: skip
         np.testing.assert_allclose(a, r, rtol=1e-7, atol=1e-7 * max(1.0, float(np.abs(r).max())))
@@ -69,6 +71,7 @@ def test_one_frame_equals_the_reference_to_1e_9(seed: int) -> None:
     s = star.initial_state(0, SETTINGS, so3.exp(rng.normal(0.0, 0.5, 3)))
     s, _ = star.correct(s, np.arange(n), landmarks + 0.01 * rng.standard_normal((n, 3)),
                         SETTINGS)  # fmt: skip
+    s0 = s  # the tree's coordinates are those of the last frame: P_ref = s0.P, M = I
     for _ in range(20):
         gyro, accel = rng.normal(0.0, 0.5, 3), -ROS_GRAVITY.vector + rng.normal(0.0, 1.0, 3)
         s = star.propagate(s, gyro, accel, s.stamp_ns + 5_000_000, SETTINGS)
@@ -82,9 +85,13 @@ def test_one_frame_equals_the_reference_to_1e_9(seed: int) -> None:
         R, v, x, b, p, P, C, D, M = _arrays(s)
         z = np.zeros((m, 3))
         G, W = np.full((n + 3, 3, 15), np.nan), np.full((n + 3, 3, 3), np.nan)
+        Pref, M = np.zeros((15, 15)), s0.M.copy()
+        starcompiled.from_blocks(s0.P.copy(), s0.C, s0.D, M, n, Pref, G, W)
+        M[:, :] = s.M  # the transitions since: the frame's rebase has them to apply
         bound = np.inf if settings.gate == 1.0 else star.chi2_3(settings.gate)
-        starcompiled.correct_known(R, v, x, b, p, P, C, D, M, n, rows, y,
-                                   SETTINGS.noise.landmark**2, bound, z, G, W)  # fmt: skip
+        starcompiled.correct_known(R, v, x, b, p, P, Pref, M, G, W, n, rows, y,
+                                   SETTINGS.noise.landmark**2, bound, z)  # fmt: skip
+        starcompiled.to_blocks(Pref, G, W, n, C, D)
         MC = np.einsum("ab,nbc->nac", M, C)
         refC = np.einsum("ab,nbc->nac", ref.M, ref.C)
         for a, r in ((z, c.innovations), (R, ref.R), (v, ref.v), (x, ref.x),
