@@ -34,7 +34,6 @@ __all__ = [
     "HAVE_NUMBA",
     "SOURCES",
     "correct_known",
-    "flush_cross",
     "from_blocks",
     "propagate_step",
     "rebase",
@@ -45,30 +44,6 @@ Array = NDArray[np.float64]
 Ints = NDArray[np.int64]
 
 N = ROBOT + 3  # the joint (robot, landmark i)
-
-
-@jit
-def flush_cross(C: Array, M: Array, n: int) -> None:
-    """``C_j <- M C_j`` for the first ``n`` landmarks, ``M <- I`` (nothing when ``M = I``)."""
-    eye = True
-    for a in range(ROBOT):
-        for c in range(ROBOT):
-            if M[a, c] != (1.0 if a == c else 0.0):
-                eye = False
-    if eye:
-        return
-    T = np.empty((ROBOT, 3))
-    for j in range(n):
-        for a in range(ROBOT):
-            for c in range(3):
-                s = 0.0
-                for k in range(ROBOT):
-                    s += M[a, k] * C[j, k, c]
-                T[a, c] = s
-        C[j] = T
-    M[:, :] = 0.0
-    for a in range(ROBOT):
-        M[a, a] = 1.0
 
 
 @jit
@@ -428,5 +403,5 @@ SOURCES = (
 )
 
 if HAVE_NUMBA:  # pragma: no cover - depends on the environment
-    refresh((flush_cross, _lu, _lu_solve, _to_tree, to_blocks, from_blocks, rebase, _update_one,
-             correct_known), SOURCES)  # fmt: skip
+    refresh((_lu, _lu_solve, _to_tree, to_blocks, from_blocks, rebase, _update_one, correct_known),
+            SOURCES)  # fmt: skip
