@@ -28,7 +28,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import StoragePlugin, Writer
+
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from lislam_cli.msgs import typestore as schemas
 
 FLOOR = """
 import sys
@@ -73,9 +79,39 @@ def measure(args: list[str]) -> Measure:
 SUFFIXES = {"mcap": ".mcap", "ros1": ".bag", "ros2-sqlite3": "-sqlite3", "ros2-mcap": "-mcap"}
 
 
-def log_for(duration: float, workdir: Path, fmt: str = "mcap") -> Path:
-    """The figure-eight log of ``duration`` seconds in ``fmt`` (generated once, then reused)."""
+def convert_to_sqlite3(source: Path, target: Path) -> int:
+    """A ROS 2 sqlite3 bag of an MCAP file's messages, their CDR bytes copied (rosbags'
+    reader and writer): the bag ``lislam simulate --format ros2-sqlite3`` writes, but for
+    its metadata's custom data, in seconds instead of minutes. The number of messages."""
+    store = schemas.typestore()
+    tmpdir = target.with_name(target.name + ".tmp")  # the bag inside has the target's name
+    tmpdir.mkdir()
+    tmp = tmpdir / target.name
+    n = 0
+    with AnyReader([source], default_typestore=store) as reader:
+        writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.SQLITE3)
+        with writer:
+            conns = {
+                c.id: writer.add_connection(c.topic, c.msgtype, typestore=store)
+                for c in reader.connections
+            }
+            for connection, log_time, raw in reader.messages():
+                writer.write(conns[connection.id], log_time, raw)
+                n += 1
+    tmp.rename(target)
+    tmpdir.rmdir()
+    return n
+
+
+def log_for(duration: float, workdir: Path, fmt: str = "mcap", from_mcap: bool = False) -> Path:
+    """The figure-eight log of ``duration`` seconds in ``fmt`` (generated once, then reused;
+    ``from_mcap``: a sqlite3 bag converted from the MCAP log)."""
     path = workdir / f"figure8-{duration:g}s{SUFFIXES[fmt]}"
+    if not path.exists() and from_mcap and fmt == "ros2-sqlite3":
+        start = time.process_time()
+        n = convert_to_sqlite3(log_for(duration, workdir), path)
+        cpu = time.process_time() - start
+        print(f"  converted {path.name} from MCAP ({n} messages) in {cpu:.1f} s CPU", flush=True)
     if not path.exists():
         args = ["simulate", "figure8", "--duration", f"{duration:g}", "--format", fmt]
         m = measure(["-c", CLI, *args, "-o", str(path)])
@@ -83,8 +119,10 @@ def log_for(duration: float, workdir: Path, fmt: str = "mcap") -> Path:
     return path
 
 
-def bench(duration: float, workdir: Path, repeat: int, fmt: str = "mcap") -> dict[str, Measure]:
-    log = log_for(duration, workdir, fmt)
+def bench(
+    duration: float, workdir: Path, repeat: int, fmt: str = "mcap", from_mcap: bool = False
+) -> dict[str, Measure]:
+    log = log_for(duration, workdir, fmt, from_mcap)
     out = workdir / f"{log.name}.lislam.mcap"
     results: dict[str, Measure] = {}
     for _ in range(repeat):  # best of `repeat`, floor and run alternated
@@ -104,13 +142,19 @@ def main() -> None:
     parser.add_argument("--formats", nargs="+", default=["mcap"], choices=sorted(SUFFIXES))
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/lislam-bench"))
     parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument(
+        "--sqlite3-from-mcap",
+        action="store_true",
+        help="make a missing ROS 2 sqlite3 log by copying the MCAP log's messages "
+        "(simulating a 1-hour bag takes minutes)",
+    )
     a = parser.parse_args()
     a.workdir.mkdir(parents=True, exist_ok=True)
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores")
     rows = []
     for d in a.durations:
         for fmt in a.formats:
-            r = bench(d, a.workdir, a.repeat, fmt)
+            r = bench(d, a.workdir, a.repeat, fmt, a.sqlite3_from_mcap)
             floor, run = r["floor"], r["run"]
             if fmt == a.formats[0]:
                 rows.append((d, floor, run))

@@ -19,6 +19,7 @@ import struct
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from lislam_cli.core.events import LandmarkFrame
@@ -31,6 +32,7 @@ __all__ = [
     "VECTOR3_BODY",
     "Fixed",
     "fixed",
+    "gather_rows",
     "header_stamps",
     "imu",
     "landmark_array",
@@ -52,9 +54,17 @@ _HEAD = struct.Struct("<IiII")  # seq, sec, nsec, frame_id length
 _CDR_LE = np.array([0, 1, 0, 0], dtype=np.uint8)
 
 
-def _gather(buf: Bytes, starts: Ints, size: int) -> Bytes:
-    rows: Bytes = buf[starts[:, None] + np.arange(size, dtype=np.int64)]
-    return rows
+def gather_rows(buf: Bytes, starts: Ints, size: int) -> Bytes:
+    """Rows ``buf[starts[i] : starts[i] + size]`` (k, size), a copy: one strided take of a
+    sliding window over ``buf`` (an index per row, not per byte: ~15x faster)."""
+    if 0 < size <= len(buf):
+        rows: Bytes = sliding_window_view(buf, size)[starts]
+        return rows
+    by_byte: Bytes = buf[starts[:, None] + np.arange(size, dtype=np.int64)]  # IndexError
+    return by_byte
+
+
+_gather = gather_rows
 
 
 def _u32(rows: Bytes, at: int) -> Ints:

@@ -70,8 +70,7 @@ def _runs(at: Ints) -> tuple[list[int], list[int], list[int]]:
 
 def _gather(buf: NDArray[np.uint8], starts: Ints, size: int) -> NDArray[np.uint8]:
     """Rows ``buf[starts[i] : starts[i] + size]`` (k, size)."""
-    rows: NDArray[np.uint8] = buf[starts[:, None] + np.arange(size, dtype=np.int64)]
-    return rows
+    return ros1.gather_rows(buf, starts, size)
 
 
 def _fixed(

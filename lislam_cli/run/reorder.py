@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from lislam_cli.core.events import LandmarkFrame, LandmarkMap, TruthState
 from lislam_cli.errors import LogError
+from lislam_cli.msgs.ros1 import gather_rows
 from lislam_cli.run.truth_batch import TruthArrays
 
 __all__ = ["BLOCK_EVENTS", "Collector", "Released", "gather_spans", "late_error", "take_payloads"]
@@ -63,6 +64,8 @@ def gather_spans(
     """The byte spans ``buf[starts[i] : starts[i] + sizes[i]]`` as one payload and its offsets."""
     offsets = np.zeros(len(starts) + 1, dtype=np.int64)
     np.cumsum(sizes, out=offsets[1:])
+    if len(sizes) and np.all(sizes == sizes[0]):  # one size: a strided take of rows
+        return gather_rows(buf, starts, int(sizes[0])).reshape(-1), offsets
     idx = np.repeat(starts - offsets[:-1], sizes) + np.arange(int(offsets[-1]), dtype=np.int64)
     return buf[idx], offsets
 

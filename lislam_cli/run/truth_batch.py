@@ -10,6 +10,7 @@ to that completion. Tests compare the two on the same inputs.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,9 +68,15 @@ class PoseBatcher:
     velocity_topic: bool
     body_to_imu: Transform = field(default_factory=Transform.identity)
     without_velocity: int = 0
+    # poses since the last completion: single ones (``add_pose``) and arrays (``add_poses``),
+    # in arrival order as parts; position and quaternion x, y, z, qx, qy, qz, qw
     _t: list[int] = field(default_factory=list)
-    _pose: list[tuple[float, ...]] = field(default_factory=list)  # x, y, z, qx, qy, qz, qw
-    _velocities: dict[int, tuple[float, float, float]] = field(default_factory=dict)
+    _pose: list[tuple[float, ...]] = field(default_factory=list)
+    _t_parts: list[NDArray[np.int64]] = field(default_factory=list)
+    _pose_parts: list[Array] = field(default_factory=list)
+    _pending: int = 0
+    _first: int | None = None
+    _velocities: dict[int, Sequence[float]] = field(default_factory=dict)
     # the last accepted poses (at most two): stamps, R_WB, R_WI, x_WI; the last one is
     # not completed yet
     _ctx_t: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -80,24 +87,42 @@ class PoseBatcher:
     @property
     def pending(self) -> int:
         """Poses buffered since the last :meth:`complete`."""
-        return len(self._t)
+        return self._pending
 
     @property
     def first_pending_ns(self) -> int | None:
-        return self._t[0] if self._t else None
+        return self._first
 
     def add_pose(self, stamp_ns: int, values: tuple[float, ...]) -> None:
         """A body pose: position and quaternion (x, y, z, w), finite, not zero."""
+        if self._first is None:
+            self._first = stamp_ns
         self._t.append(stamp_ns)
         self._pose.append(values)
+        self._pending += 1
 
     def add_poses(self, stamps: NDArray[np.int64], values: Array) -> None:
         """Body poses: rows of ``values`` (k, 7) as :meth:`add_pose`'s."""
-        self._t.extend(stamps.tolist())
-        self._pose.extend(map(tuple, values.tolist()))
+        if not len(stamps):
+            return
+        self._singles_to_parts()
+        if self._first is None:
+            self._first = int(stamps[0])
+        self._t_parts.append(np.asarray(stamps, dtype=np.int64))
+        self._pose_parts.append(np.asarray(values, dtype=np.float64).reshape(-1, 7))
+        self._pending += len(stamps)
+
+    def _singles_to_parts(self) -> None:
+        if self._t:
+            self._t_parts.append(np.array(self._t, dtype=np.int64))
+            self._pose_parts.append(np.array(self._pose, dtype=np.float64).reshape(-1, 7))
+            self._t, self._pose = [], []
 
     def add_velocities(self, stamps: NDArray[np.int64], values: Array) -> None:
         """Velocities: rows of ``values`` (k, 3), as :meth:`add_velocity`'s."""
+        if len(self._velocities) + len(stamps) <= MAX_PENDING_VELOCITIES:  # nothing dropped
+            self._velocities.update(zip(stamps.tolist(), values.tolist(), strict=True))
+            return
         for stamp, v in zip(stamps.tolist(), values.tolist(), strict=True):
             self.add_velocity(stamp, (v[0], v[1], v[2]))
 
@@ -109,9 +134,15 @@ class PoseBatcher:
 
     def complete(self, final: bool = False) -> TruthArrays:
         """The truth of every pose completed since the last call (all of them if final)."""
-        t_new = np.array(self._t, dtype=np.int64)
-        vals = np.array(self._pose, dtype=np.float64).reshape(-1, 7)
-        self._t, self._pose = [], []
+        self._singles_to_parts()
+        parts_t, parts_pose = self._t_parts, self._pose_parts
+        self._t_parts, self._pose_parts, self._pending, self._first = [], [], 0, None
+        if len(parts_t) == 1:
+            t_new, vals = parts_t[0], parts_pose[0]
+        elif parts_t:
+            t_new, vals = np.concatenate(parts_t), np.concatenate(parts_pose)
+        else:
+            t_new, vals = np.zeros(0, dtype=np.int64), np.zeros((0, 7))
         last = int(self._ctx_t[-1]) if len(self._ctx_t) else -(2**63)
         if len(t_new):
             before = np.maximum.accumulate(np.concatenate([[last], t_new[:-1]]))
@@ -171,11 +202,10 @@ class PoseBatcher:
                 v = (x[nxt] - x[prev]) / np.where(near, dt, 1.0)[:, None]
             return v, near
         v = np.zeros((len(idx), 3))
-        ok = np.zeros(len(idx), dtype=np.bool_)
-        for j, k in enumerate(idx.tolist()):
-            found = self._velocities.get(int(t[k]))
-            if found is not None:
-                v[j], ok[j] = found, True
+        found = list(map(self._velocities.get, t[idx].tolist()))
+        ok = np.fromiter((f is not None for f in found), dtype=np.bool_, count=len(found))
+        if ok.any():
+            v[ok] = np.array([f for f in found if f is not None], dtype=np.float64)
         lever = self.body_to_imu.translation
         if float(np.linalg.norm(lever)) > 0.0:
             ok &= near
