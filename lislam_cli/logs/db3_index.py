@@ -1,11 +1,12 @@
 """A ROS 2 sqlite3 bag read in batches of rows, its messages as arrays over one buffer.
 
 ``lislam run``'s fast path for ROS 2 bags with sqlite3 storage, as :mod:`logs.mcap_index`
-is for MCAP: one SQL query per storage file (python's ``sqlite3``, read-only and
-immutable, as rosbags opens it) pulls the wanted topics' ``(topic_id, timestamp, data)``
-rows in the order rosbags' reader yields them — the files in ``metadata.yaml``'s order,
-in each ``ORDER BY timestamp`` (ties in row order: the timestamp index's order) — and
-each batch of rows becomes a :class:`logs.mcap_index.Chunk`: connection, log time,
+is for MCAP: one SQL query per storage file (``apsw``, rosbags' SQLite binding, whose rows
+cost a quarter less than the standard library's; read-only and immutable, as rosbags
+opens it) pulls the wanted topics' ``(topic_id, timestamp, data)`` rows in the order
+rosbags' reader yields them — the files in ``metadata.yaml``'s order, in each ``ORDER BY
+timestamp`` (ties in row order: the timestamp index's order) — and each batch of rows
+becomes a :class:`logs.mcap_index.Chunk`: connection, log time,
 offset and size of every message over the batch's concatenated CDR bytes.
 :func:`open_chunked_db3` returns None for a bag it does not serve (compressed, another
 storage, a file without the timestamp index, anything unexpected): the caller then reads
@@ -15,10 +16,12 @@ it message by message.
 from __future__ import annotations
 
 import contextlib
-import sqlite3
+import itertools
 from collections.abc import Collection, Iterator
 from pathlib import Path, PurePath
+from typing import cast
 
+import apsw
 import numpy as np
 import yaml
 from numpy.typing import NDArray
@@ -33,8 +36,9 @@ __all__ = ["BATCH_ROWS", "ChunkedDb3", "open_chunked_db3"]
 BATCH_ROWS = 4096
 
 
-def _connect(path: Path) -> sqlite3.Connection:
-    return sqlite3.connect(f"{path.resolve().as_uri()}?immutable=1", uri=True)
+def _connect(path: Path) -> apsw.Connection:
+    flags = apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI
+    return apsw.Connection(f"{path.resolve().as_uri()}?immutable=1", flags=flags)
 
 
 class ChunkedDb3:
@@ -50,7 +54,7 @@ class ChunkedDb3:
         self._wanted = set(topics)
         self.channels: dict[int, tuple[str, str]] = {}
         self._ids: list[dict[int, int]] = []  # per file: its topic id -> our id
-        self._open: list[sqlite3.Connection] = []
+        self._open: list[apsw.Connection] = []
         ours: dict[tuple[str, str], int] = {}
         for file in files:
             with contextlib.closing(_connect(file)) as db:
@@ -61,7 +65,7 @@ class ChunkedDb3:
                 if key not in ours:
                     ours[key] = len(ours) + 1
                     self.channels[ours[key]] = key
-                mapping[int(tid)] = ours[key]
+                mapping[int(cast(int, tid))] = ours[key]  # not an integer: declined
             self._ids.append(mapping)
 
     def close(self) -> None:
@@ -88,17 +92,17 @@ class ChunkedDb3:
         where = f"{self.path}: {file.name}"
         try:
             db = _connect(file)
-        except sqlite3.Error as err:
+        except apsw.Error as err:
             raise LogError(f"{where}: {describe_error(err)}") from err
         self._open.append(db)
         try:
             cursor = db.execute(query, wanted)
             while True:
-                rows = cursor.fetchmany(BATCH_ROWS)
+                rows = list(itertools.islice(cursor, BATCH_ROWS))
                 if not rows:
                     return
                 yield self._chunk(rows, ours, where)
-        except sqlite3.Error as err:
+        except apsw.Error as err:
             raise LogError(f"{where}: {describe_error(err)} (damaged file?)") from err
         finally:
             db.close()
@@ -125,7 +129,7 @@ class ChunkedDb3:
         return Chunk(buffer, channel, log_time, starts, lengths), len(data)
 
 
-def _has_timestamp_index(db: sqlite3.Connection) -> bool:
+def _has_timestamp_index(db: apsw.Connection) -> bool:
     """Whether ``messages`` has an index led by ``timestamp`` (rosbag2's ``timestamp_idx``):
     rosbags' ``ORDER BY timestamp`` then yields equal stamps in row order."""
     for (name,) in db.execute(
