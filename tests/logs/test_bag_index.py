@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rosbags.interfaces import ConnectionExtRosbag1
 from rosbags.rosbag1 import Reader, Writer
 
 from lislam_cli.config.runconfig import RunConfig
@@ -135,6 +136,57 @@ def test_chunked_run_writes_the_bytes_of_the_message_run(
         simulate(Figure8Scenario(duration=12.0, seed=3)), bag, fmt="ros1", detections=kind
     )
     used: list[int] = []
+    real = bag_index.open_chunked_bag
+
+    def spy(path: Path) -> bag_index.ChunkedBag | None:
+        found = real(path)
+        used.append(found is not None)
+        return found
+
+    monkeypatch.setattr(pipeline, "open_chunked_bag", spy)
+    run_log(bag, tmp_path / "chunked.mcap", RunConfig())
+    assert used
+    assert all(used)
+    monkeypatch.setattr(pipeline, "CHUNKED_READ", False)
+    run_log(bag, tmp_path / "messages.mcap", RunConfig())
+    assert _sha(tmp_path / "chunked.mcap") == _sha(tmp_path / "messages.mcap")
+
+
+def _recompress(source: Path, target: Path, compression: str) -> None:
+    """``source``'s connections and message bytes in a bag with compressed chunks."""
+    writer = Writer(target)
+    fmt = COMPRESSIONS[compression]
+    assert fmt is not None
+    writer.set_compression(fmt)
+    writer.chunk_threshold = 64 * 1024  # many chunks: releases inside and across them
+    with Reader(source) as reader, writer:
+        conns = {}
+        for c in reader.connections:
+            ext = c.ext
+            assert isinstance(ext, ConnectionExtRosbag1)
+            conns[c.id] = writer.add_connection(
+                c.topic,
+                c.msgtype,
+                msgdef=c.msgdef.data,
+                md5sum=c.digest,
+                callerid=ext.callerid,
+                latching=ext.latching,
+            )
+        for c, t, data in reader.messages():
+            writer.write(conns[c.id], t, data)
+
+
+@pytest.mark.parametrize("compression", ["bz2", "lz4"])
+def test_compressed_chunks_run_to_the_bytes_of_the_message_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str
+) -> None:
+    plain = tmp_path / "plain.bag"
+    write_simulation(simulate(Figure8Scenario(duration=12.0, seed=3)), plain, fmt="ros1")
+    bag = tmp_path / f"{compression}.bag"
+    _recompress(plain, bag, compression)
+    assert _rosbags(bag) == _rosbags(plain)
+    assert f"compression={compression}".encode() in bag.read_bytes()
+    used: list[bool] = []
     real = bag_index.open_chunked_bag
 
     def spy(path: Path) -> bag_index.ChunkedBag | None:

@@ -126,3 +126,11 @@ def test_batch_run_writes_the_messages_of_the_message_run(
     monkeypatch.setattr(pipeline, "CHUNKED_READ", False)
     run_log(bag, tmp_path / "messages.mcap", RunConfig())
     assert _messages(tmp_path / "batched.mcap") == _messages(tmp_path / "messages.mcap")
+    # and the same metadata; the files' bytes differ only in where the output's chunks
+    # end (the batches release blocks at a batch's end, the message reader when one is full)
+    assert _metadata(tmp_path / "batched.mcap") == _metadata(tmp_path / "messages.mcap")
+
+
+def _metadata(path: Path) -> list[tuple[str, dict[str, str]]]:
+    with path.open("rb") as f:
+        return [(m.name, dict(m.metadata)) for m in make_reader(f).iter_metadata()]
