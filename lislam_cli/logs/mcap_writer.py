@@ -3,7 +3,8 @@
 ``mcap.writer.Writer`` spends about 5 µs of Python per message; :class:`FastMcapWriter`
 builds a chunk's message records, its message indexes and the statistics with numpy
 operations over all the chunk's messages at once (no Python loop per message), so that
-writing costs a fraction of a microsecond per message plus the lz4 compression.
+writing costs a fraction of a microsecond per message plus the lz4 compression; the
+messages' bytes are copied into the chunk by one compiled loop (numba, when installed).
 
 The layout follows ``mcap.writer.Writer`` (mcap 1.x, ``IndexType.ALL``, CRCs on) record
 for record (https://mcap.dev/spec): schemas and channels go into the chunk stream where
@@ -35,6 +36,7 @@ import struct
 import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from types import TracebackType
 from typing import IO, Literal, Self
 
@@ -43,6 +45,7 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
+from lislam_cli.core import jit
 from lislam_cli.errors import OutputError
 
 __all__ = ["MAGIC", "FastMcapWriter"]
@@ -147,9 +150,33 @@ def _gather(payload: U8, start: I64, length: I64) -> U8:
     return out
 
 
+#: From this many spans on, the compiled copy (below it numpy's strided copies cost less).
+_COMPILED_COPY_FROM = 64
+
+
+def _copy_spans(out: U8, dst: I64, payload: U8, start: I64, length: I64) -> None:
+    """The copy of :func:`_copy_into`, a loop for numba (one slice assignment per span)."""
+    for i in range(len(length)):
+        n = length[i]
+        out[dst[i] : dst[i] + n] = payload[start[i] : start[i] + n]
+
+
 def _copy_into(out: U8, dst: I64, payload: U8, start: I64, length: I64) -> None:
     """``out[dst[i]:dst[i]+length[i]] = payload[start[i]:start[i]+length[i]]`` for all i."""
     if len(length) == 0:
+        return
+    if jit.HAVE_NUMBA and len(length) >= _COMPILED_COPY_FROM:
+        ends = dst + length, start + length
+        if (
+            int(length.min()) < 0
+            or int(dst.min()) < 0
+            or int(start.min()) < 0
+            or int(ends[0].max()) > len(out)
+            or int(ends[1].max()) > len(payload)
+        ):
+            raise IndexError("a span outside its buffer")  # numba does not check bounds
+        kernel = jit.compile_once("mcap span copy", lambda: _copy_spans, (Path(__file__),))
+        kernel(out, dst, payload, start, length)
         return
     sizes, group = np.unique(length, return_inverse=True)
     if len(sizes) <= _MAX_SIZE_GROUPS:

@@ -543,3 +543,20 @@ def test_log_writer_bounded_buffer(tmp_path: Path) -> None:
         tmp = next(tmp_path.glob(".out.mcap.tmp-*"))
         assert tmp.stat().st_size > 2_500_000  # 3 full chunks of the 3.9 MB: written as it went
     assert len(read_mcap(path.read_bytes())) == 30_000
+
+
+@pytest.mark.parametrize("spans", [3, 64, 500])
+@pytest.mark.parametrize("sizes", [1, 40, 400])  # one size; many; more than the size groups
+def test_span_copy_is_the_bytewise_copy(spans: int, sizes: int) -> None:
+    rng = np.random.default_rng(spans * 1000 + sizes)
+    payload = rng.integers(0, 256, 20_000, dtype=np.uint8)
+    length = rng.integers(0, sizes, spans, dtype=np.int64) + (1 if sizes == 1 else 0)
+    start = rng.integers(0, len(payload) - length.max(), spans, dtype=np.int64)
+    dst = np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64)
+    out = np.zeros(int(length.sum()), dtype=np.uint8)
+    mcapfast._copy_into(out, dst, payload, start, length)
+    expected = b"".join(payload[s : s + n].tobytes() for s, n in zip(start, length, strict=True))
+    assert out.tobytes() == expected
+    if spans >= mcapfast._COMPILED_COPY_FROM:  # the compiled copy checks its bounds
+        with pytest.raises(IndexError):
+            mcapfast._copy_into(out, dst + 1, payload, start, length)
