@@ -1,11 +1,13 @@
 """Issues 6 and 13: ``lislam run`` end to end against the read floor, and its peak RSS.
 
     python benchmarks/end_to_end.py [--durations 3600] [--formats mcap ros1 ros2-sqlite3]
-        [--workdir DIR] [--repeat 1]
+        [--workdir DIR] [--repeat 1] [--sqlite3-from-mcap]
 
 For each duration and format a figure-eight log is generated (``lislam simulate figure8
 --duration D --format F``: IMU 200 Hz, frames 20 Hz, ground truth; kept in ``--workdir``
-for the next run): an MCAP file, a ROS 1 bag, a ROS 2 sqlite3 bag directory. Then, each
+for the next run): an MCAP file, a ROS 1 bag, a ROS 2 sqlite3 bag directory (with
+``--sqlite3-from-mcap`` the MCAP log's messages copied into one, in seconds: the same
+messages, as checked on the 10-minute bag). Then, each
 in its own fresh process, measured with ``os.wait4`` (CPU time user + sys, wall time,
 peak RSS):
 
@@ -150,7 +152,10 @@ def main() -> None:
     )
     a = parser.parse_args()
     a.workdir.mkdir(parents=True, exist_ok=True)
-    print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores")
+    print(
+        f"python {sys.version.split()[0]}, {os.cpu_count()} cores, "
+        f"load average {os.getloadavg()[0]:.1f}"
+    )
     rows = []
     for d in a.durations:
         for fmt in a.formats:
@@ -162,7 +167,8 @@ def main() -> None:
                 f"{d:>7g} s {fmt:<12}: floor {floor.cpu:8.1f} s CPU ({floor.wall:6.1f} wall, "
                 f"{floor.rss_mb:6.0f} MB) | run {run.cpu:8.1f} s CPU ({run.wall:6.1f} wall, "
                 f"{run.rss_mb:6.0f} MB) | run/floor {run.cpu / floor.cpu:5.2f}x CPU, "
-                f"{run.wall / floor.wall:5.2f}x wall (target <= 1.5x)",
+                f"{run.wall / floor.wall:5.2f}x wall (target <= 1.5x); "
+                f"load average {os.getloadavg()[0]:.1f}",
                 flush=True,
             )
     if len(rows) > 1:
