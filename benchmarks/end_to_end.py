@@ -30,13 +30,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from rosbags.highlevel import AnyReader
-from rosbags.rosbag2 import StoragePlugin, Writer
-
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from lislam_cli.msgs import typestore as schemas
 
 FLOOR = """
 import sys
@@ -85,6 +79,13 @@ def convert_to_sqlite3(source: Path, target: Path) -> int:
     """A ROS 2 sqlite3 bag of an MCAP file's messages, their CDR bytes copied (rosbags'
     reader and writer): the bag ``lislam simulate --format ros2-sqlite3`` writes, but for
     its metadata's custom data, in seconds instead of minutes. The number of messages."""
+    # imported here: a child's peak RSS (ru_maxrss) starts from this process's at the fork
+    from rosbags.highlevel import AnyReader  # noqa: PLC0415
+    from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: PLC0415
+
+    sys.path.insert(0, str(ROOT))
+    from lislam_cli.msgs import typestore as schemas  # noqa: PLC0415
+
     store = schemas.typestore()
     tmpdir = target.with_name(target.name + ".tmp")  # the bag inside has the target's name
     tmpdir.mkdir()
