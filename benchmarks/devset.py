@@ -1,7 +1,8 @@
 """Issue 15's development set: build every log, run every estimator, print one table.
 
     python benchmarks/devset.py --out DIR [--realdata DIR] [--estimator LABEL=CONFIG.yaml]...
-        [--holdout] [--cases NAME,...] [--duration S] [--after 10] [--from-json]
+        [--holdout] [--cases NAME,...] [--duration S] [--after 10] [--starts identity,truth]
+        [--baseline inekf] [--rescore] [--from-json]
 
 Logs (``sim.devset`` and ``sim.euroc``; ``lislam simulate CASE`` writes the same files):
 the simulated fast flight, car, blackout, long rest and 5-degree camera-IMU rotation, and
@@ -21,9 +22,15 @@ configuration's ``initial``) and from the truth start (``initial`` set to the tr
 and velocity at the first IMU sample), and scored by
 ``evaluation.scoring.score_run`` from ``--after`` seconds on: tilt [deg] / body velocity
 [m/s] / 4-DoF ATE [m], the position drift over the longest rest [cm/min], the map movement
-after the blackout [cm], and whether the estimate stayed finite. Rows are sorted worst
+after the blackout [cm], the final map's error after the same alignment [cm], and whether
+the estimate stayed finite. A run with the smoother's output (``/lislam/smoothed/*``) is
+also scored on it, as the column ``LABEL+smoothed``; then a second table checks issue 16
+item 5's targets for each smoothed column against the ``--baseline`` column (``inekf``)
+of the same log and start: ATE below the baseline's, <= 2 cm, map <= 2.5 cm, tilt <= 1.2x
+the baseline's (and, reported, ATE <= 1/3 of the baseline's). Rows are sorted worst
 first by the first estimator's ATE (a non-finite run first). Every number is measured in
-this run; ``DIR/devset.json`` holds them all (``--from-json`` prints its tables again).
+this run; ``DIR/devset.json`` holds them all (``--from-json`` prints its tables again;
+``--rescore`` scores the outputs already in ``DIR/runs`` without running anything).
 """
 
 from __future__ import annotations
@@ -49,7 +56,7 @@ sys.path.insert(0, str(ROOT))
 from lislam_cli.config.runconfig import config_from_dict
 from lislam_cli.core import so3
 from lislam_cli.errors import ConfigError, LislamError
-from lislam_cli.evaluation.scoring import score_run
+from lislam_cli.evaluation.scoring import score_outputs
 from lislam_cli.observer.blocks import compile_core
 from lislam_cli.run.pipeline import run_log
 from lislam_cli.sim.devset import (
@@ -64,6 +71,15 @@ from lislam_cli.sim.euroc import EurocScenario, EurocSimulation, load_euroc
 from lislam_cli.sim.write import default_log_name, write_simulation
 
 Simulation = DevSimulation | EurocSimulation
+
+#: The column suffix of a run's smoothed output (``LABEL+smoothed``).
+SMOOTHED = "+smoothed"
+
+#: Issue 16 item 5's targets for the smoothed output, against the baseline's column.
+ATE_MAX = 0.02  # [m]
+MAP_MAX = 0.025  # [m]
+TILT_RATIO = 1.2  # of the baseline's tilt
+ATE_RATIO = 1.0 / 3.0  # of the baseline's ATE, "where the data allow" (reported, not required)
 
 #: Sources whose change changes a written log (the cache key includes their bytes).
 SOURCES = ("lislam_cli/sim", "lislam_cli/logs", "lislam_cli/msgs", "lislam_cli/core")
@@ -204,26 +220,37 @@ def _estimator_arg(text: str) -> tuple[str, dict[str, Any]]:
     return label, dict(data or {})
 
 
+def _failed(err: LislamError, seconds: float) -> dict[str, Any]:
+    message = str(err)
+    finite = "no longer finite" not in message
+    return {"error": message, "finite": False if not finite else None, "seconds": seconds}
+
+
+def score_one(out: Path, case: Case, after: float, seconds: float) -> dict[str, dict[str, Any]]:
+    """Scores of a run's output: ``""`` its estimate's, ``"+smoothed"`` its smoother's."""
+    try:
+        scores = score_outputs(out, after, case.blackout)
+    except LislamError as err:
+        return {"": _failed(err, seconds)}
+    names = {"estimate": "", "smoothed": SMOOTHED}
+    return {names[k]: {**dataclasses.asdict(v), "seconds": seconds} for k, v in scores.items()}
+
+
 def run_one(
     log: Path, out: Path, config: dict[str, Any], case: Case, after: float
-) -> dict[str, Any]:
+) -> dict[str, dict[str, Any]]:
     """Run and score one (log, configuration); a failed run is recorded, not raised."""
     tic = time.perf_counter()
     try:
         run_log(log, out, config_from_dict(config), force=True)
-        score = score_run(out, after, case.blackout)
     except LislamError as err:
-        message = str(err)
-        finite = "no longer finite" not in message
-        return {
-            "error": message,
-            "finite": False if not finite else None,
-            "seconds": time.perf_counter() - tic,
-        }
-    return {**dataclasses.asdict(score), "seconds": time.perf_counter() - tic}
+        return {"": _failed(err, time.perf_counter() - tic)}
+    return score_one(out, case, after, time.perf_counter() - tic)
 
 
 def _cell(r: dict[str, Any]) -> str:
+    if r.get("missing"):
+        return "-"
     if "error" in r:
         return "**NaN**" if r["finite"] is False else "error"
     return f"{r['tilt_deg']:.2f}° / {r['body_velocity']:.3f} / {r['ate_4dof']:.3f}"
@@ -247,10 +274,13 @@ def table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
     """
     head = ["log", "start"]
     for e in estimators:
-        head += [f"{e}: tilt / vel / ATE", "rest [cm/min]", "map moved [cm]", "finite"]
+        head += [f"{e}: tilt / vel / ATE", "map [cm]", "rest [cm/min]", "map moved [cm]"]
+        head += ["finite"]
+    missing: dict[str, Any] = {"error": "no such output", "finite": None, "missing": True}
 
     def row(case: str, start: str, e: str) -> dict[str, Any]:
-        return next(r for r in rows if (r["case"], r["start"], r["estimator"]) == (case, start, e))
+        key = (case, start, e)
+        return next((r for r in rows if (r["case"], r["start"], r["estimator"]) == key), missing)
 
     keys = sorted(
         {(r["case"], r["start"]) for r in rows}, key=lambda k: -_badness(row(*k, estimators[0]))
@@ -260,8 +290,12 @@ def table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
         cells = [case, start]
         for e in estimators:
             r = row(case, start, e)
+            if r.get("missing"):
+                cells += ["-"] * 5
+                continue
             cells += [
                 _cell(r),
+                _extra(r, "map_error", 100.0),
                 _extra(r, "rest_drift", 100.0),
                 _extra(r, "map_movement", 100.0),
                 "yes" if r.get("finite") else "**no**",
@@ -276,13 +310,82 @@ def table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
     return "\n".join([*out, "", "; ".join(flags) + "."])
 
 
-def print_tables(rows: list[dict[str, Any]], estimators: list[str]) -> None:
-    """The development set's table, then the held-out cases' own."""
-    print(table([r for r in rows if not r["holdout"]], estimators))
-    held = [r for r in rows if r["holdout"]]
-    if held:
-        print("\nHeld-out cases:\n")
-        print(table(held, estimators))
+def targets(mine: dict[str, Any], base: dict[str, Any]) -> dict[str, bool | None]:
+    """Issue 16 item 5's targets of one smoothed run against the baseline's run of the same
+    log and start (``None``: cannot be judged, e.g. no map or a failed baseline)."""
+
+    def num(r: dict[str, Any], key: str) -> float:
+        value = r.get(key)
+        return float(value) if "error" not in r and value is not None else math.nan
+
+    ate, tilt, map_error = num(mine, "ate_4dof"), num(mine, "tilt_deg"), num(mine, "map_error")
+    b_ate, b_tilt = num(base, "ate_4dof"), num(base, "tilt_deg")
+
+    def check(value: float, bound: float) -> bool | None:
+        if not math.isfinite(bound):
+            return None
+        return math.isfinite(value) and value <= bound
+
+    return {
+        "ate_below_baseline": None if not math.isfinite(b_ate) else bool(ate < b_ate),
+        "ate_third": check(ate, ATE_RATIO * b_ate),
+        "ate_2cm": check(ate, ATE_MAX),
+        "map_2.5cm": None if not math.isfinite(map_error) else map_error <= MAP_MAX,
+        "tilt_1.2x": check(tilt, TILT_RATIO * b_tilt),
+    }
+
+
+def _mark(ok: bool | None) -> str:
+    return "-" if ok is None else ("yes" if ok else "**no**")
+
+
+def targets_table(rows: list[dict[str, Any]], baseline: str) -> str:
+    """Per (log, start, smoothed column): ATE / baseline ATE, tilt / baseline tilt, map, and
+    which targets are met (ATE below the baseline's, <= 2 cm, map <= 2.5 cm, tilt <= 1.2x;
+    and the 1/3 of the baseline's ATE "where the data allow"); worst ATE ratio first."""
+    index = {(r["case"], r["start"], r["estimator"]): r for r in rows}
+    lines = []
+    for (case, start, e), r in index.items():
+        if not e.endswith(SMOOTHED) or (case, start, baseline) not in index:
+            continue
+        base = index[(case, start, baseline)]
+        ok = targets(r, base)
+        met = [ok[k] for k in ("ate_below_baseline", "ate_2cm", "map_2.5cm", "tilt_1.2x")]
+        ratio = _badness(r) / _badness(base) if "error" not in base else math.inf
+        lines.append((ratio, case, start, e, r, base, ok, all(m is True for m in met)))
+    head = ["log", "start", "column", "ATE [m]", f"{baseline} ATE", "ratio", "tilt [deg]"]
+    head += [f"{baseline} tilt", "map [cm]", "ATE < base", "<= 2 cm", "map <= 2.5 cm"]
+    head += ["tilt <= 1.2x", "<= 1/3", "all required"]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for ratio, case, start, e, r, base, ok, every in sorted(lines, key=lambda x: -x[0]):
+
+        def f(d: dict[str, Any], key: str, fmt: str) -> str:
+            return "NaN" if "error" in d else format(float(d[key]), fmt)
+
+        cells = [case, start, e, f(r, "ate_4dof", ".4f"), f(base, "ate_4dof", ".4f")]
+        cells += [f"{ratio:.2f}", f(r, "tilt_deg", ".3f"), f(base, "tilt_deg", ".3f")]
+        cells += [_extra(r, "map_error", 100.0)]
+        cells += [_mark(ok[k]) for k in ("ate_below_baseline", "ate_2cm", "map_2.5cm")]
+        cells += [_mark(ok["tilt_1.2x"]), _mark(ok["ate_third"]), "yes" if every else "**no**"]
+        out.append("| " + " | ".join(cells) + " |")
+    met = sum(x[-1] for x in lines)
+    return "\n".join([*out, "", f"All required targets met on {met}/{len(lines)} runs."])
+
+
+def print_tables(rows: list[dict[str, Any]], estimators: list[str], baseline: str) -> None:
+    """The development set's table (and its targets when a baseline column is there), then
+    the held-out cases' own."""
+    for title, mine in (("", [r for r in rows if not r["holdout"]]), ("Held-out cases", [
+        r for r in rows if r["holdout"]
+    ])):  # fmt: skip
+        if not mine:
+            continue
+        if title:
+            print(f"\n{title}:\n")
+        print(table(mine, estimators))
+        if baseline in estimators and any(e.endswith(SMOOTHED) for e in estimators):
+            print(f"\nTargets (issue 16 item 5) against {baseline}:\n")
+            print(targets_table(mine, baseline))
 
 
 def main() -> None:
@@ -295,10 +398,13 @@ def main() -> None:
     ap.add_argument("--duration", type=float, help="shorten the simulated cases [s]")
     ap.add_argument("--after", type=float, default=10.0, help="scores from this time on [s]")
     ap.add_argument("--from-json", action="store_true", help="print DIR/devset.json's tables")
+    ap.add_argument("--starts", default="identity,truth", help="identity and/or truth")
+    ap.add_argument("--baseline", default="inekf", help="the column the targets compare with")
+    ap.add_argument("--rescore", action="store_true", help="score DIR/runs' outputs, run none")
     args = ap.parse_args()
     if args.from_json:
         rows = json.loads((args.out / "devset.json").read_text())
-        print_tables(rows, list(dict.fromkeys(r["estimator"] for r in rows)))
+        print_tables(rows, list(dict.fromkeys(r["estimator"] for r in rows)), args.baseline)
         return
     real = args.realdata if (args.realdata / "euroc_v1_02_medium").is_dir() else None
     if real is None:
@@ -311,21 +417,30 @@ def main() -> None:
     compile_core(config_from_dict({}).observer)
     sources = _sources_hash()
     rows: list[dict[str, Any]] = []
+    columns: dict[str, None] = {}  # the estimators' columns, in order, with "+smoothed" ones
     for case in todo:
         log, facts = build(case, args.out / "logs", sources)
         for label, config in estimators.items():
-            for start in ("identity", "truth"):
+            for start in args.starts.split(","):
                 cfg = dict(config)
                 if start == "truth":
                     cfg["initial"] = {**dict(config.get("initial", {})), **facts["truth_start"]}
                 out = args.out / "runs" / f"{case.name}.{label}.{start}.lislam.mcap"
                 out.parent.mkdir(parents=True, exist_ok=True)
-                r = run_one(log, out, cfg, case, args.after)
-                r.update(case=case.name, start=start, estimator=label, holdout=case.holdout)
-                rows.append(r)
-                print(f"  {case.name:26s} {label:10s} {start:8s} {_cell(r)} ({r['seconds']:.0f} s)",
-                      file=sys.stderr, flush=True)  # fmt: skip
-    print_tables(rows, list(estimators))
+                if args.rescore:
+                    if not out.is_file():
+                        continue
+                    scored = score_one(out, case, args.after, math.nan)
+                else:
+                    scored = run_one(log, out, cfg, case, args.after)
+                for suffix, r in scored.items():
+                    name = label + suffix
+                    r.update(case=case.name, start=start, estimator=name, holdout=case.holdout)
+                    rows.append(r)
+                    columns.setdefault(name, None)
+                    print(f"  {case.name:26s} {name:18s} {start:8s} {_cell(r)} "
+                          f"({r['seconds']:.0f} s)", file=sys.stderr, flush=True)  # fmt: skip
+    print_tables(rows, list(columns), args.baseline)
     (args.out / "devset.json").write_text(json.dumps(rows, indent=1, sort_keys=True, default=str))
 
 

@@ -17,12 +17,18 @@ Two more for the development set's special cases:
 * **map movement** [m]: RMS over the landmarks estimated before a blackout of how far each
   moved from the last map before the blackout to the final map.
 
+And the **map error** [m]: RMS distance of the final map's landmarks from the true ones
+after the trajectory's 4-DoF alignment (the same rotation and translation as the ATE).
+
 :func:`score_arrays` does the arithmetic on arrays; :func:`score_run` reads a run's output
-(``/lislam/pose``, ``/lislam/odometry``, ``/lislam/landmarks`` and the IMU truth).
+(``/lislam/pose``, ``/lislam/odometry``, ``/lislam/landmarks`` and the IMU truth), or its
+smoother's (``/lislam/smoothed/pose``, ``.../odometry``, ``.../landmarks``);
+:func:`score_outputs` scores both from one reading.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,10 +38,10 @@ from numpy.typing import NDArray
 
 from lislam_cli.errors import LogError
 from lislam_cli.evaluation.alignment import align_4dof
-from lislam_cli.evaluation.output import MapSeries, Poses, read_run
+from lislam_cli.evaluation.output import LandmarkSet, MapSeries, Poses, RunData, read_run
 from lislam_cli.logs.read import open_log
 from lislam_cli.msgs.conversions import stamp_to_ns
-from lislam_cli.msgs.topics import ODOMETRY_TOPIC
+from lislam_cli.msgs.topics import ODOMETRY_TOPIC, SMOOTHED_ODOMETRY_TOPIC
 from lislam_cli.observer.gains import Gravity
 
 __all__ = [
@@ -43,6 +49,7 @@ __all__ = [
     "map_movement",
     "rest_spans",
     "score_arrays",
+    "score_outputs",
     "score_run",
     "truth_velocity",
 ]
@@ -66,6 +73,7 @@ class RunScore:
     rest_drift: float = math.nan  # [m/min] over the longest rest
     rest_span: tuple[float, float] | None = None  # [s] after the first estimate
     map_movement: float = math.nan  # [m] RMS after the blackout
+    map_error: float = math.nan  # [m] RMS of the final map after the 4-DoF alignment
 
 
 def truth_velocity(stamps_ns: IntArray, x: Array) -> tuple[NDArray[np.bool_], Array]:
@@ -146,9 +154,12 @@ def score_arrays(
     gravity: Gravity,
     after: float = 10.0,
     min_rest: float = 10.0,
+    maps: tuple[Array, Array] | None = None,
 ) -> RunScore:
     """The scores from time ``after`` on of an estimate at the truth's times ``t`` [s from
-    the first estimate]; samples whose true velocity is NaN are left out of the velocity."""
+    the first estimate]; samples whose true velocity is NaN are left out of the velocity.
+    ``maps``: the final estimated and the true positions of the same landmarks (row by row),
+    for the map error."""
     finite = bool(np.all(np.isfinite(R_est)) and np.all(np.isfinite(x_est)))
     finite &= bool(np.all(np.isfinite(v_body_est)))
     sel = t >= after
@@ -171,6 +182,10 @@ def score_arrays(
         moved = tf.rotation @ (x_est[j] - x_est[i]) - (x_true[j] - x_true[i])
         drift = float(np.linalg.norm(moved)) / ((t[j] - t[i]) / 60.0)
         span = (float(t[i]), float(t[j]))
+    map_error = math.nan
+    if maps is not None and len(maps[0]) > 0:
+        err = tf.points(maps[0]) - maps[1]
+        map_error = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
     return RunScore(
         finite=True,
         tilt_deg=math.degrees(float(np.sqrt(np.mean(tilt**2)))),
@@ -179,17 +194,18 @@ def score_arrays(
         samples=n,
         rest_drift=drift,
         rest_span=span,
+        map_error=map_error,
     )
 
 
-def _body_velocities(path: Path) -> tuple[IntArray, Array]:
-    """Stamps and body-frame linear velocities of ``/lislam/odometry``."""
+def _body_velocities(path: Path, topic: str = ODOMETRY_TOPIC) -> tuple[IntArray, Array]:
+    """Stamps and body-frame linear velocities of an odometry topic of a run output."""
     stamps: list[int] = []
     rows: list[tuple[float, float, float]] = []
     with open_log(path) as reader:
-        if ODOMETRY_TOPIC not in reader.topics():
-            raise LogError(f"{path}: no {ODOMETRY_TOPIC} (not a lislam run output?)")
-        for raw in reader.messages([ODOMETRY_TOPIC]):
+        if topic not in reader.topics():
+            raise LogError(f"{path}: no {topic} (not a lislam run output?)")
+        for raw in reader.messages([topic]):
             lin = raw.msg.twist.twist.linear
             stamps.append(stamp_to_ns(raw.msg.header.stamp))
             rows.append((float(lin.x), float(lin.y), float(lin.z)))
@@ -200,33 +216,77 @@ def _body_velocities(path: Path) -> tuple[IntArray, Array]:
     )
 
 
-def score_run(
-    path: Path,
-    after: float = 10.0,
-    blackout: tuple[float, float] | None = None,
-    min_rest: float = 10.0,
+def _matched(est: LandmarkSet | None, true: LandmarkSet | None) -> tuple[Array, Array] | None:
+    if est is None or true is None:
+        return None
+    _, a, b = est.matched(true)
+    return a, b
+
+
+def _score(
+    run: RunData,
+    poses: Poses,
+    odometry: str,
+    est_map: LandmarkSet | None,
+    after: float,
+    blackout: tuple[float, float] | None,
+    min_rest: float,
 ) -> RunScore:
-    """The scores of a ``lislam run`` output with ground truth (``blackout``: its span in
-    seconds after the first estimate, for the map movement)."""
-    run = read_run(Path(path))
     if run.truth is None:
-        raise LogError(f"{path}: no ground truth to score against")
+        raise LogError(f"{run.path}: no ground truth to score against")
     truth: Poses = run.truth
     gap = int(0.1e9)
-    ok, est = run.estimate.interpolate(truth.stamps_ns, gap)
+    ok, est = poses.interpolate(truth.stamps_ns, gap)
     vt_ok, v_true = truth_velocity(truth.stamps_ns, truth.x)
     v_true = np.where(vt_ok[:, None], v_true, np.nan)
-    stamps_v, v_body = _body_velocities(Path(path))
+    stamps_v, v_body = _body_velocities(run.path, odometry)
     t_ok = truth.stamps_ns[ok]
     at, own = t_ok.astype(np.float64), stamps_v.astype(np.float64)
     vb = np.stack([np.interp(at, own, v_body[:, k]) for k in range(3)], axis=1)
     t = np.asarray((t_ok - run.start_ns) * 1e-9, dtype=np.float64)
     score = score_arrays(
         t, truth.R[ok], truth.x[ok], v_true[ok], est.R, est.x, vb, run.info.gravity, after,
-        min_rest,
+        min_rest, _matched(est_map, run.true_map),
     )  # fmt: skip
-    if blackout is not None and run.estimated_map is not None and score.finite:
+    maps = run.estimated_map if odometry == ODOMETRY_TOPIC else None
+    if blackout is not None and maps is not None and score.finite:
         before = run.start_ns + round(blackout[0] * 1e9)
-        moved = map_movement(run.estimated_map, before)
-        score = RunScore(**{**score.__dict__, "map_movement": moved})
+        score = dataclasses.replace(score, map_movement=map_movement(maps, before))
     return score
+
+
+def score_outputs(
+    path: Path,
+    after: float = 10.0,
+    blackout: tuple[float, float] | None = None,
+    min_rest: float = 10.0,
+) -> dict[str, RunScore]:
+    """The scores of a ``lislam run`` output with ground truth: ``"estimate"`` (the
+    estimator's) and, when the run has the smoother's output, ``"smoothed"``.
+    ``blackout``: its span in seconds after the first estimate, for the map movement (of
+    the estimate only: the smoother writes one, final, map)."""
+    run = read_run(Path(path))
+    final = run.estimated_map.final() if run.estimated_map is not None else None
+    out = {"estimate": _score(run, run.estimate, ODOMETRY_TOPIC, final, after, blackout, min_rest)}
+    if run.smoothed is not None:
+        out["smoothed"] = _score(
+            run, run.smoothed, SMOOTHED_ODOMETRY_TOPIC, run.smoothed_map, after, None, min_rest
+        )
+    return out
+
+
+def score_run(
+    path: Path,
+    after: float = 10.0,
+    blackout: tuple[float, float] | None = None,
+    min_rest: float = 10.0,
+    smoothed: bool = False,
+) -> RunScore:
+    """The scores of a ``lislam run`` output with ground truth (``blackout``: its span in
+    seconds after the first estimate, for the map movement); ``smoothed``: of the
+    smoother's output (a ``LogError`` when the run has none)."""
+    scores = score_outputs(path, after, blackout, min_rest)
+    key = "smoothed" if smoothed else "estimate"
+    if key not in scores:
+        raise LogError(f"{path}: no smoothed output (/lislam/smoothed/pose) to score")
+    return scores[key]

@@ -8,12 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lislam_cli.config.runconfig import config_from_dict
 from lislam_cli.core import so3
+from lislam_cli.errors import LogError
 from lislam_cli.evaluation.output import MapSeries
 from lislam_cli.evaluation.scoring import (
     map_movement,
     rest_spans,
     score_arrays,
+    score_outputs,
     score_run,
     truth_velocity,
 )
@@ -21,6 +24,7 @@ from lislam_cli.observer.gains import ROS_GRAVITY
 from lislam_cli.run.pipeline import run_log
 from lislam_cli.sim.devset import dev_case, simulate_dev
 from lislam_cli.sim.write import write_simulation
+from tests.conftest import real_smoother_availability
 
 
 def _line(n: int = 200, rate: float = 10.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -48,6 +52,24 @@ def test_hand_computed_scores() -> None:
     assert s.ate_4dof == pytest.approx(0.1, abs=1e-9)
     assert math.isnan(s.rest_drift)
     assert s.rest_span is None
+
+
+def test_map_error_after_the_trajectory_alignment() -> None:
+    """The map goes through the trajectory's yaw and translation: what is left is its error."""
+    t, x, v = _line()
+    n = len(t)
+    R = np.tile(np.eye(3), (n, 1, 1))
+    yaw = so3.exp(np.array([0.0, 0.0, math.radians(-40.0)]))
+    shift = np.array([1.0, 2.0, -0.5])
+    true_map = np.array([[0.0, 3.0, 1.0], [5.0, -1.0, 2.0], [2.0, 2.0, 0.0]])
+    off = np.array([[0.03, 0.0, 0.0], [0.0, -0.03, 0.0], [0.0, 0.0, 0.03]])
+    est_map = (true_map + off) @ yaw + shift
+    s = score_arrays(
+        t, R, x, v, R, x @ yaw + shift, v, ROS_GRAVITY, after=0.0, maps=(est_map, true_map)
+    )
+    assert s.ate_4dof == pytest.approx(0.0, abs=1e-9)
+    assert s.map_error == pytest.approx(0.03, abs=1e-9)
+    assert math.isnan(score_arrays(t, R, x, v, R, x, v, ROS_GRAVITY).map_error)
 
 
 def test_tilt_ignores_yaw_and_body_velocity_uses_the_true_attitude() -> None:
@@ -136,3 +158,26 @@ def test_score_run_on_an_output(tmp_path: Path) -> None:
     assert s.body_velocity == pytest.approx(errors.settled_rms_body_velocity, rel=0.05)
     assert 0.0 <= s.map_movement < 1.0
     assert 0.0 < s.ate_4dof < 1.0
+    assert 0.0 < s.map_error < 1.0
+
+
+def test_score_outputs_scores_the_smoother(tmp_path: Path) -> None:
+    """A run with the smoother: its output scored like the estimate, from the same reading;
+    a run without it has no smoothed score."""
+    pytest.importorskip("gtsam")
+    sim = simulate_dev(dev_case("blackout", duration=16.0))
+    log = tmp_path / "b.mcap"
+    write_simulation(sim, log)
+    with real_smoother_availability():
+        run_log(log, tmp_path / "s.lislam.mcap", config_from_dict({"smoother": True}))
+    scores = score_outputs(tmp_path / "s.lislam.mcap", after=10.0, blackout=(12.0, 14.0))
+    est, smooth = scores["estimate"], scores["smoothed"]
+    assert est == score_run(tmp_path / "s.lislam.mcap", after=10.0, blackout=(12.0, 14.0))
+    assert smooth.finite and smooth.samples == est.samples
+    assert 0.0 < smooth.ate_4dof < est.ate_4dof
+    assert 0.0 < smooth.map_error < 0.1
+    assert math.isnan(smooth.map_movement)  # one final map: no movement to score
+    run_log(log, tmp_path / "o.lislam.mcap", config_from_dict({"smoother": False}))
+    assert list(score_outputs(tmp_path / "o.lislam.mcap")) == ["estimate"]
+    with pytest.raises(LogError, match="no smoothed output"):
+        score_run(tmp_path / "o.lislam.mcap", smoothed=True)

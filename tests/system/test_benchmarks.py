@@ -141,3 +141,53 @@ def test_devset_runs_and_caches_its_logs(tmp_path: Path) -> None:
     assert again.returncode == 0, again.stderr[-2000:]
     assert log.stat().st_mtime_ns == built
     assert (tmp_path / "devset.json").is_file()
+
+
+def _load_devset() -> Any:
+    spec = importlib.util.spec_from_file_location("devset", ROOT / "benchmarks" / "devset.py")
+    assert spec is not None
+    assert spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["devset"] = module  # its dataclasses look their module up by name
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_devset_targets_against_the_baseline() -> None:
+    """Issue 16 item 5's targets of a smoothed column against the baseline's, and the table."""
+    devset = _load_devset()
+    base = {"ate_4dof": 0.03, "tilt_deg": 1.0, "map_error": 0.05}
+    good = {"ate_4dof": 0.009, "tilt_deg": 1.1, "map_error": 0.02}
+    assert devset.targets(good, base) == {
+        "ate_below_baseline": True,
+        "ate_third": True,
+        "ate_2cm": True,
+        "map_2.5cm": True,
+        "tilt_1.2x": True,
+    }
+    bad = {"ate_4dof": 0.025, "tilt_deg": 1.3, "map_error": 0.03}
+    assert devset.targets(bad, base) == {
+        "ate_below_baseline": True,
+        "ate_third": False,
+        "ate_2cm": False,
+        "map_2.5cm": False,
+        "tilt_1.2x": False,
+    }
+    failed = {"error": "no longer finite", "finite": False}
+    assert devset.targets(failed, base)["ate_below_baseline"] is False
+    assert devset.targets(good, failed)["ate_below_baseline"] is None
+    rows = [
+        {**r, "case": c, "start": "identity", "estimator": e, "finite": True}
+        for c, e, r in (
+            ("a", "inekf", base),
+            ("a", "default+smoothed", good),
+            ("b", "inekf", base),
+            ("b", "default+smoothed", bad),
+        )
+    ]
+    text = devset.targets_table(rows, "inekf")
+    lines = [line for line in text.splitlines() if line.startswith("| a") or line.startswith("| b")]
+    assert [line.split(" | ")[0] for line in lines] == ["| b", "| a"]  # worst ratio first
+    assert lines[0].endswith("| **no** |")
+    assert lines[1].endswith("| yes |")
+    assert "All required targets met on 1/2 runs." in text
