@@ -173,7 +173,8 @@ def test_score_outputs_scores_the_smoother(tmp_path: Path) -> None:
     scores = score_outputs(tmp_path / "s.lislam.mcap", after=10.0, blackout=(12.0, 14.0))
     est, smooth = scores["estimate"], scores["smoothed"]
     assert est == score_run(tmp_path / "s.lislam.mcap", after=10.0, blackout=(12.0, 14.0))
-    assert smooth.finite and smooth.samples == est.samples
+    assert smooth.finite
+    assert smooth.samples == est.samples
     assert 0.0 < smooth.ate_4dof < est.ate_4dof
     assert 0.0 < smooth.map_error < 0.1
     assert math.isnan(smooth.map_movement)  # one final map: no movement to score
