@@ -44,6 +44,7 @@ class SmootherSettings:
     translation_solves: int = 24  # at most this many solves to find the translation
     segment_length: float = 120.0  # [s] a longer log is solved in segments of about this
     segment_overlap: float = 10.0  # [s] each segment is solved this far past its join
+    max_keyframe_gap: float = 0.25  # [s] IMU-only keyframes fill longer gaps between frames
 
     def active(self, available: bool) -> bool:
         """Whether a run smooths (``available``: gtsam can be imported)."""
@@ -57,7 +58,7 @@ class SmootherSettings:
 _POSITIVE = (
     "gyro_noise", "accel_noise", "gyro_walk", "accel_walk", "landmark_noise", "robust_width",
     "relative_tolerance", "rotation_prior", "max_time_offset", "time_offset_step",
-    "translation_prior", "segment_length", "segment_overlap",
+    "translation_prior", "segment_length", "segment_overlap", "max_keyframe_gap",
 )  # fmt: skip
 _FLAGS = ("estimate_rotation", "estimate_time_offset", "estimate_translation")
 _COUNTS = ("max_iterations", "time_offset_solves", "translation_solves")

@@ -3,8 +3,9 @@ preintegration between them, one factor per detection, a 4-DoF gauge prior (or a
 segment's link).
 
 Variables: the pose ``X_k``, velocity ``V_k`` and IMU bias ``B_k`` of keyframe ``k`` (every
-landmark frame), the landmarks ``L_j``, and — when the camera-IMU rotation or translation
-is estimated — one transform ``T``. Factors (all C++):
+landmark frame, and IMU-only ones in gaps longer than ``max_keyframe_gap``), the landmarks
+``L_j``, and — when the camera-IMU rotation or translation is estimated — one transform
+``T``. Factors (all C++):
 
 * ``CombinedImuFactor`` between consecutive keyframes (biases with random walk); over each
   IMU interval the mean of its two samples (:func:`midpoints`), split at keyframe stamps;
@@ -41,6 +42,7 @@ __all__ = [
     "V",
     "X",
     "build_graph",
+    "fill_gaps",
     "keyframes",
     "mean_frame",
     "midpoints",
@@ -97,14 +99,39 @@ class Keyframes:
         )
 
 
-def keyframes(data: SmootherInput, offset_ns: int, margin_ns: int = 0) -> Keyframes:
+def fill_gaps(stamps: Ints, max_gap_ns: int) -> Ints:
+    """``stamps`` (increasing) with evenly spaced stamps added in every gap longer than
+    ``max_gap_ns``, so that no two consecutive ones are farther apart."""
+    if len(stamps) < 2:
+        return stamps
+    gaps = np.diff(stamps)
+    extra = np.maximum(np.ceil(gaps / max_gap_ns).astype(np.int64) - 1, 0)
+    if not np.any(extra):
+        return stamps
+    out = [stamps[:1]]
+    for k in range(len(gaps)):
+        if extra[k]:
+            step = gaps[k] / (extra[k] + 1)
+            out.append(stamps[k] + np.round(np.arange(1, extra[k] + 1) * step).astype(np.int64))
+        out.append(stamps[k + 1 : k + 2])
+    return np.concatenate(out).astype(np.int64)
+
+
+def keyframes(
+    data: SmootherInput, offset_ns: int, margin_ns: int = 0, max_gap_ns: int | None = None
+) -> Keyframes:
     """Every frame with detections at least ``margin_ns`` inside the IMU span becomes a
     keyframe, at its stamp plus ``offset_ns`` (frames with equal stamps are one); the
-    same frames for every offset up to the margin."""
+    same frames for every offset up to the margin. ``max_gap_ns``: keyframes without
+    detections fill every longer gap (:func:`fill_gaps`), so that a state in a gap (a
+    blackout) is solved between the IMU factors on both sides instead of predicted from the
+    last keyframe before it."""
     first, last = data.imu_stamps[0] + margin_ns, data.imu_stamps[-1] - margin_ns
     keep_frame = (data.frame_stamps >= first) & (data.frame_stamps <= last)
     t = data.frame_stamps + offset_ns
     stamps = np.unique(t[keep_frame])
+    if max_gap_ns is not None:
+        stamps = fill_gaps(stamps, max_gap_ns)
     det_keep = keep_frame[data.det_frame]
     det_t = t[data.det_frame][det_keep]
     return Keyframes(

@@ -130,7 +130,8 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
     if len(data.imu_stamps) < 2 or len(data.frame_stamps) < 2:
         return _failed("fewer than two IMU samples or two landmark frames", data)
     margin = round(settings.max_time_offset * 1e9) if settings.estimate_time_offset else 0
-    keys = g.keyframes(data, 0, margin)
+    gap = round(settings.max_keyframe_gap * 1e9)
+    keys = g.keyframes(data, 0, margin, gap)
     if len(keys.stamps) < 2:
         return _failed("fewer than two landmark frames inside the IMU span", data)
     calibrated = settings.estimate_rotation or settings.estimate_translation
@@ -142,7 +143,7 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
     if isinstance(head, lm.Failure):
         return _failed(head, data)
     best, offset, sigma, tr_sigma, solves = head
-    keys = g.keyframes(data, offset, margin)
+    keys = g.keyframes(data, offset, margin, gap)
     joined = _join(data, settings, keys, parts, best, R0)
     if isinstance(joined, lm.Failure):
         return _failed(joined, data)
@@ -175,7 +176,8 @@ def _first_segment(
     from lislam_cli.smoother.translation import profile  # noqa: PLC0415 (imports gtsam)
 
     def keys_at(offset: int) -> g.Keyframes:
-        return g.keyframes(data, offset, margin).window(first.start, first.stop)
+        gap = round(settings.max_keyframe_gap * 1e9)
+        return g.keyframes(data, offset, margin, gap).window(first.start, first.stop)
 
     head = keys_at(0)
     state = lm.solve(data, settings, head, lm.initial(data, head, settings), R0)

@@ -52,6 +52,20 @@ def test_keyframes_keep_the_same_frames_for_every_offset() -> None:
     assert moved.det_key.tolist() == [0, 1, 2]
 
 
+def test_gaps_filled_with_keyframes_without_detections() -> None:
+    """The 693 ms gap before the last frame gets evenly spaced IMU-only keyframes (no gap
+    above 250 ms); the detections stay with their frames."""
+    assert graph.fill_gaps(np.array([0, 100, 1000]), 250).tolist() == [0, 100, 325, 550, 775, 1000]
+    assert graph.fill_gaps(np.array([0, 250, 500]), 250).tolist() == [0, 250, 500]
+    data = _data(np.zeros(3), np.zeros(3))
+    keys = graph.keyframes(data, 0, 0, 250 * MS)
+    assert keys.stamps.tolist() == [0, 103 * MS, 203 * MS, 307 * MS, 538 * MS, 769 * MS, MS * 1000]
+    assert keys.det_key.tolist() == [0, 1, 2, 3, 6]
+    assert keys.det_ids.tolist() == data.det_ids.tolist()
+    moved = graph.keyframes(data, -20 * MS, 50 * MS, 250 * MS)  # inside: no gap to fill
+    assert moved.stamps.tolist() == [83 * MS, 183 * MS, 287 * MS]
+
+
 def test_intervals_split_at_keyframes() -> None:
     w, a = np.array([0.1, -0.2, 0.3]), np.array([0.0, 0.0, 9.81])
     data = _data(w, a)
