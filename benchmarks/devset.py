@@ -326,8 +326,10 @@ def targets(mine: dict[str, Any], base: dict[str, Any]) -> dict[str, bool | None
             return None
         return math.isfinite(value) and value <= bound
 
+    if base.get("finite") is False:  # the baseline diverged: any finite estimate is better
+        b_ate = math.inf
     return {
-        "ate_below_baseline": None if not math.isfinite(b_ate) else bool(ate < b_ate),
+        "ate_below_baseline": None if math.isnan(b_ate) else bool(ate < b_ate),
         "ate_third": check(ate, ATE_RATIO * b_ate),
         "ate_2cm": check(ate, ATE_MAX),
         "map_2.5cm": None if not math.isfinite(map_error) else map_error <= MAP_MAX,
@@ -342,28 +344,33 @@ def _mark(ok: bool | None) -> str:
 def targets_table(rows: list[dict[str, Any]], baseline: str) -> str:
     """Per (log, start, smoothed column): ATE / baseline ATE, tilt / baseline tilt, map, and
     which targets are met (ATE below the baseline's, <= 2 cm, map <= 2.5 cm, tilt <= 1.2x;
-    and the 1/3 of the baseline's ATE "where the data allow"); worst ATE ratio first."""
+    and the 1/3 of the baseline's ATE "where the data allow"); worst ATE first. A failed
+    (NaN) baseline is beaten by any finite run; its ratios are "-"."""
     index = {(r["case"], r["start"], r["estimator"]): r for r in rows}
     lines = []
     for (case, start, e), r in index.items():
-        if not e.endswith(SMOOTHED) or (case, start, baseline) not in index:
+        if not e.endswith(SMOOTHED):
             continue
-        base = index[(case, start, baseline)]
+        base = index.get((case, start, baseline), {"error": "no run", "finite": None})
         ok = targets(r, base)
         met = [ok[k] for k in ("ate_below_baseline", "ate_2cm", "map_2.5cm", "tilt_1.2x")]
-        ratio = _badness(r) / _badness(base) if "error" not in base else math.inf
-        lines.append((ratio, case, start, e, r, base, ok, all(m is True for m in met)))
+        ratio = _badness(r) / _badness(base) if "error" not in base else math.nan
+        # required: none missed, and the absolute ATE bound met (a failed baseline: "-")
+        every = all(m is not False for m in met) and ok["ate_2cm"] is not False
+        every &= math.isfinite(_badness(r)) and _badness(r) <= ATE_MAX
+        lines.append((ratio, case, start, e, r, base, ok, every))
     head = ["log", "start", "column", "ATE [m]", f"{baseline} ATE", "ratio", "tilt [deg]"]
     head += [f"{baseline} tilt", "map [cm]", "ATE < base", "<= 2 cm", "map <= 2.5 cm"]
     head += ["tilt <= 1.2x", "<= 1/3", "all required"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for ratio, case, start, e, r, base, ok, every in sorted(lines, key=lambda x: -x[0]):
+    for ratio, case, start, e, r, base, ok, every in sorted(lines, key=lambda x: -_badness(x[4])):
 
         def f(d: dict[str, Any], key: str, fmt: str) -> str:
             return "NaN" if "error" in d else format(float(d[key]), fmt)
 
         cells = [case, start, e, f(r, "ate_4dof", ".4f"), f(base, "ate_4dof", ".4f")]
-        cells += [f"{ratio:.2f}", f(r, "tilt_deg", ".3f"), f(base, "tilt_deg", ".3f")]
+        cells += ["-" if math.isnan(ratio) else f"{ratio:.2f}"]
+        cells += [f(r, "tilt_deg", ".3f"), f(base, "tilt_deg", ".3f")]
         cells += [_extra(r, "map_error", 100.0)]
         cells += [_mark(ok[k]) for k in ("ate_below_baseline", "ate_2cm", "map_2.5cm")]
         cells += [_mark(ok["tilt_1.2x"]), _mark(ok["ate_third"]), "yes" if every else "**no**"]
@@ -416,6 +423,11 @@ def main() -> None:
     estimators = dict(map(_estimator_arg, args.estimator)) or default_estimators()
     compile_core(config_from_dict({}).observer)
     sources = _sources_hash()
+    saved = args.out / "devset.json"
+    before = {
+        (r["case"], r["start"], r["estimator"]): r
+        for r in (json.loads(saved.read_text()) if args.rescore and saved.is_file() else [])
+    }  # --rescore: the last run's rows (run times, failed runs)
     rows: list[dict[str, Any]] = []
     columns: dict[str, None] = {}  # the estimators' columns, in order, with "+smoothed" ones
     for case in todo:
@@ -428,9 +440,12 @@ def main() -> None:
                 out = args.out / "runs" / f"{case.name}.{label}.{start}.lislam.mcap"
                 out.parent.mkdir(parents=True, exist_ok=True)
                 if args.rescore:
-                    if not out.is_file():
-                        continue
-                    scored = score_one(out, case, args.after, math.nan)
+                    key = (case.name, start, label)
+                    if not out.is_file():  # a failed run: its row of the last run, if any
+                        scored = {"": before[key]} if key in before else {}
+                    else:
+                        seconds = float(before.get(key, {}).get("seconds", math.nan))
+                        scored = score_one(out, case, args.after, seconds)
                 else:
                     scored = run_one(log, out, cfg, case, args.after)
                 for suffix, r in scored.items():

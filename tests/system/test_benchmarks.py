@@ -175,7 +175,8 @@ def test_devset_targets_against_the_baseline() -> None:
     }
     failed = {"error": "no longer finite", "finite": False}
     assert devset.targets(failed, base)["ate_below_baseline"] is False
-    assert devset.targets(good, failed)["ate_below_baseline"] is None
+    assert devset.targets(good, failed)["ate_below_baseline"] is True  # a NaN baseline
+    assert devset.targets(good, {"error": "no run", "finite": None})["ate_below_baseline"] is None
     rows = [
         {**r, "case": c, "start": "identity", "estimator": e, "finite": True}
         for c, e, r in (
@@ -187,7 +188,7 @@ def test_devset_targets_against_the_baseline() -> None:
     ]
     text = devset.targets_table(rows, "inekf")
     lines = [line for line in text.splitlines() if line.startswith("| a") or line.startswith("| b")]
-    assert [line.split(" | ")[0] for line in lines] == ["| b", "| a"]  # worst ratio first
+    assert [line.split(" | ")[0] for line in lines] == ["| b", "| a"]  # worst ATE first
     assert lines[0].endswith("| **no** |")
     assert lines[1].endswith("| yes |")
     assert "All required targets met on 1/2 runs." in text
