@@ -33,7 +33,7 @@ from rich.text import Text
 
 from lislam_cli.batch import run_batch
 from lislam_cli.config.runconfig import RunConfig, load_config, yaml_problem
-from lislam_cli.core import exact, jit
+from lislam_cli.core import exact
 from lislam_cli.errors import ConfigError, LislamError, LogError, ObserverError, OutputError
 from lislam_cli.evaluation.alignment import AlignmentMethod
 from lislam_cli.evaluation.metrics import EvaluationSettings
@@ -198,16 +198,15 @@ def _compile(cfg: RunConfig) -> None:
     )
     note.daemon = True
     note.start()
-    try:
-        with jit.compile_lock():  # two first runs at once: one compiles, one loads
-            if cfg.estimator in ("inekf", "observer+inekf"):
-                compile_inekf(cfg.inekf, cfg.backend)
-            if cfg.gain_mode == "information":
-                compile_star(StarSettings(cfg.inekf), cfg.backend)
-            if cfg.estimator != "inekf":
-                compile_core(cfg.observer, cfg.backend)
-            compile_scan()
-            exact.warm()
+    try:  # each under its group's compile lock: of two first runs one compiles, one loads
+        if cfg.estimator in ("inekf", "observer+inekf"):
+            compile_inekf(cfg.inekf, cfg.backend)
+        if cfg.gain_mode == "information":
+            compile_star(StarSettings(cfg.inekf), cfg.backend)
+        if cfg.estimator != "inekf":
+            compile_core(cfg.observer, cfg.backend)
+        compile_scan()
+        exact.warm()
     finally:
         note.cancel()
 

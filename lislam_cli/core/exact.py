@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from lislam_cli.core.jit import HAVE_NUMBA, jit
+from lislam_cli.core.jit import HAVE_NUMBA, compile_lock, jit
 from lislam_cli.errors import LislamError
 
 __all__ = ["dot", "fma", "matmul", "norm", "rowdot", "warm"]
@@ -133,5 +133,6 @@ def norm(a: ArrayLike) -> float:
 def warm() -> None:
     """Compile (or load from numba's cache) the kernels now, not in the middle of a run."""
     x = np.eye(3)
-    matmul(x, x)
-    rowdot(x, x)
+    with compile_lock("exact"):
+        matmul(x, x)
+        rowdot(x, x)

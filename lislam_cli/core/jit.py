@@ -11,9 +11,10 @@ directory, it does nothing (numba then compiles as usual).
 numba's cache is not safe against concurrent writers: its index is read, extended and
 written back, so two processes compiling at once drop each other's entries, and a
 :func:`refresh` flush can empty the index another process has just written. Every
-compilation runs under :func:`compile_lock`, one inter-process lock (``flock``) per
-cache location: the first of two concurrent first runs compiles, the second waits and
-then loads the machine code from the cache.
+compilation runs under :func:`compile_lock`, an inter-process lock (``flock``) per
+cache location and kernel group (the observer's, the invariant EKF's, ...): the first of
+two concurrent first runs compiles a group, the second waits and then loads its machine
+code from the cache, while two processes warming different groups compile at once.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from lislam_cli.errors import ObserverError
 
 __all__ = [
     "HAVE_NUMBA",
+    "KERNELS",
     "backends",
     "compile_lock",
     "compile_once",
@@ -49,6 +51,7 @@ try:  # pragma: no cover - depends on the environment
 except ImportError:  # pragma: no cover
     HAVE_NUMBA = False
 
+KERNELS = "kernels"  # the default kernel group of compile_lock
 _compiled: dict[str, Callable[..., Any]] = {}  # kernels compiled by compile_once, by name
 
 
@@ -64,46 +67,47 @@ def jit(f: F) -> F:
     return numba.njit(cache=True)(f)  # type: ignore[return-value]
 
 
-def lock_path() -> Path:
-    """The lock file of this process's numba cache (``NUMBA_CACHE_DIR``, else the
-    ``__pycache__`` directories beside lislam's sources): one per cache, per user."""
+def lock_path(group: str = KERNELS) -> Path:
+    """The lock file of a kernel group in this process's numba cache (``NUMBA_CACHE_DIR``,
+    else the ``__pycache__`` directories beside lislam's sources): one per cache, group
+    and user."""
     where = os.environ.get("NUMBA_CACHE_DIR") or str(Path(__file__).resolve().parents[1])
     key = hashlib.sha256(os.path.abspath(where).encode()).hexdigest()[:16]
     uid = os.getuid() if hasattr(os, "getuid") else 0
-    return Path(tempfile.gettempdir()) / f"lislam-jit-{uid}-{key}.lock"
+    slug = re.sub(r"[^a-z0-9]+", "-", group.lower()).strip("-")
+    return Path(tempfile.gettempdir()) / f"lislam-jit-{uid}-{key}-{slug}.lock"
 
 
 @contextlib.contextmanager
-def compile_lock() -> Iterator[None]:
-    """Hold the inter-process compile lock (re-entrant within a process).
+def compile_lock(group: str = KERNELS) -> Iterator[None]:
+    """Hold the inter-process compile lock of a kernel group (re-entrant within a process).
 
     Best effort: where ``fcntl`` or the lock file is unavailable, no lock is taken.
     """
-    global _lock_depth  # noqa: PLW0603 - one lock per process, counted
-    if _lock_depth:
-        _lock_depth += 1
+    if _held.get(group):
+        _held[group] += 1
         try:
             yield
         finally:
-            _lock_depth -= 1
+            _held[group] -= 1
         return
     try:
         import fcntl  # noqa: PLC0415 - POSIX only
 
-        fd = os.open(lock_path(), os.O_RDWR | os.O_CREAT, 0o600)
+        fd = os.open(lock_path(group), os.O_RDWR | os.O_CREAT, 0o600)
     except (ImportError, OSError):  # pragma: no cover - no fcntl, or no temp directory
         yield
         return
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
-        _lock_depth = 1
+        _held[group] = 1
         yield
     finally:
-        _lock_depth = 0
+        _held.pop(group, None)
         os.close(fd)  # releases the flock
 
 
-_lock_depth = 0
+_held: dict[str, int] = {}  # the groups whose lock this process holds, with their depth
 
 
 def compile_once(
@@ -115,7 +119,7 @@ def compile_once(
     if kernel is None:
         if not HAVE_NUMBA:
             raise ObserverError(f"the compiled {name} needs numba (pip install numba)")
-        with compile_lock():
+        with compile_lock(name):
             kernel = _compiled[name] = numba.njit(cache=True)(source())
             refresh([kernel], sources)
     return kernel

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from lislam_cli.core import jit
 from lislam_cli.core.covariance import odometry_covariances
 from lislam_cli.core.events import LandmarkFrame
 from lislam_cli.errors import ObserverError
@@ -433,4 +434,5 @@ def compile_inekf(settings: reference.InekfSettings, backend: str = "auto") -> N
         np.tile(-settings.gravity.vector, (3, 1)), np.array([7_000_000], dtype=np.int64),
         (frame, again),
     )  # fmt: skip
-    InekfBlockEstimator(settings, InitialEstimate(), "numba").run(block)
+    with jit.compile_lock("inekf"):
+        InekfBlockEstimator(settings, InitialEstimate(), "numba").run(block)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from lislam_cli.core import so3
+from lislam_cli.core import jit, so3
 from lislam_cli.core.events import LandmarkFrame
 from lislam_cli.errors import ObserverError
 from lislam_cli.inekf import compiled, star, starcompiled
@@ -311,8 +311,10 @@ def compile_star(settings: star.StarSettings, backend: str = "auto") -> None:
     est = StarBlockEstimator.resume(settings, start, "numba")
     frame = LandmarkFrame(5_000_000, np.array([1, 2], dtype=np.int64), np.eye(3)[:2])
     again = LandmarkFrame(8_000_000, np.array([1, 2], dtype=np.int64), np.eye(3)[:2])
-    est.run(Block.merge(
+    block = Block.merge(
         np.array([1_000_000, 5_000_000, 10_000_000], dtype=np.int64), np.zeros((3, 3)),
         np.tile(-settings.noise.gravity.vector, (3, 1)), np.array([7_000_000], dtype=np.int64),
         (frame, again),
-    ))  # fmt: skip
+    )  # fmt: skip
+    with jit.compile_lock("star"):
+        est.run(block)

@@ -272,7 +272,8 @@ def compile_core(settings: ObserverSettings, backend: str = "auto") -> None:
         np.array([0, 5_000_000, 10_000_000], dtype=np.int64), np.zeros((3, 3)),
         np.tile([0.0, 0.0, 9.81], (3, 1)), np.array([7_000_000], dtype=np.int64), (frame,),
     )  # fmt: skip
-    BlockEstimator(settings, InitialEstimate(), "numba").run(block)
+    with jit.compile_lock("observer"):
+        BlockEstimator(settings, InitialEstimate(), "numba").run(block)
 
 
 def _run_reference(est: Estimator, block: Block) -> BlockResult:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -86,10 +87,27 @@ def test_the_compile_lock_is_held_across_processes(tmp_path: Path) -> None:
             assert time.monotonic() < deadline, "the child never took the lock"
             assert proc.poll() is None, "the child exited early"
             time.sleep(0.05)
+        other_free = _lock_is_free(jit.lock_path("another group"))
         start = time.monotonic()
         with jit.compile_lock(), jit.compile_lock():
             waited = time.monotonic() - start
     finally:
         assert proc.wait(timeout=120) == 0
     assert waited > 1.0  # the child held it for 2 s after saying so
+    assert other_free  # another kernel group's lock is another file: free meanwhile
     assert jit.lock_path().is_file()
+    assert jit.lock_path("another group") != jit.lock_path()
+
+
+def _lock_is_free(path: Path) -> bool:
+    """Whether an exclusive ``flock`` on ``path`` is granted at once (then released)."""
+    import fcntl  # noqa: PLC0415 - POSIX only, as the lock
+
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    finally:
+        os.close(fd)
+    return True
