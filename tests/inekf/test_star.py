@@ -111,6 +111,7 @@ def test_flushing_does_not_change_the_covariance() -> None:
     np.testing.assert_allclose(star.to_dense(flushed).P, star.to_dense(s).P, atol=1e-12)
 
 
+@pytest.mark.slow  # 24,000 steps of the reference filter (test-time budget, issue 14); CI runs it
 def test_a_still_robot_seeing_known_landmarks_does_not_drift() -> None:
     """At rest (true input: gravity only) with biased inputs, landmarks seen for a long
     time: the position error stays below 1 cm per minute."""

@@ -102,7 +102,15 @@ def _messages(path: Path) -> list[tuple[str, int, bytes]]:
         ]
 
 
-@pytest.mark.parametrize("kind", ["lislam", "fiducial", "apriltag", "vision"])
+# the lislam detections in the default run; the other types (the same batch path, another
+# decoder each) in the slow run (test-time budget, issue 14), as in test_bag_index.py
+@pytest.mark.parametrize(
+    "kind",
+    [
+        "lislam",
+        *(pytest.param(k, marks=pytest.mark.slow) for k in ("fiducial", "apriltag", "vision")),
+    ],
+)
 def test_batch_run_writes_the_messages_of_the_message_run(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kind: str
 ) -> None:

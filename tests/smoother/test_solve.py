@@ -163,6 +163,8 @@ def test_translation_recovered(log: Path, tmp_path: Path) -> None:
     assert s.errors.settled_rms_body_velocity < result.errors.settled_rms_body_velocity
 
 
+# the segment plan is tested in test_segments.py in the default run
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_segments_join_continuously(log: Path, tmp_path: Path) -> None:
     """The 20-s log in segments of 6 s (overlap 2 s): the joined trajectory has no jump at
     the joins and is as accurate as one solve."""
