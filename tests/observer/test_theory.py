@@ -316,13 +316,23 @@ def test_lyapunov_p_matches_kronecker(case: tuple[int, Gains]) -> None:
 
 
 @pytest.mark.slow
-def test_lyapunov_p_large_n_fast() -> None:
-    n = 1000
+def test_lyapunov_p_large_n_costs_like_a_pass_over_the_matrix() -> None:
+    """The structured solve is O(n^2): measured against one elementwise pass over an
+    (n+1)^2 array in the same run (a ratio, not a time; a dense O(n^3) solve would be
+    about 1000 such passes at n = 1000)."""
     gains = Gains(2.0, 2.0, -0.0039, 4.0)  # k_p + n k_x = 0.1 > 0
-    start = time.perf_counter()
+    solve, sweep = [], []
+    for n in (1000, 1001, 1002):  # distinct n: lyapunov_p caches by (gains, n)
+        A = theory.a_matrix(gains, n)
+        start = time.perf_counter()
+        _ = A + A.T  # the baseline: one pass over the matrix
+        sweep.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        theory.lyapunov_p(gains, n)
+        solve.append(time.perf_counter() - start)
+    assert min(solve) < 100.0 * min(sweep)
+    n = 1000
     P = theory.lyapunov_p(gains, n)
-    elapsed = time.perf_counter() - start
-    assert elapsed < 0.5
     A = theory.a_matrix(gains, n)
     residual = A @ P + P @ A.T + np.eye(n + 1)
     assert float(np.abs(residual).max()) <= 1e-11 * float(np.abs(P).max())
