@@ -114,15 +114,30 @@ def compile_once(
     name: str, source: Callable[[], Callable[..., Any]], sources: Iterable[Path]
 ) -> Callable[..., Any]:
     """The kernel ``name``, compiled (``numba.njit(cache=True)``) from ``source()`` on first
-    use; its disk cache is flushed when any of ``sources`` changed (:func:`refresh`)."""
+    use; its disk cache is flushed when any of ``sources`` changed (:func:`refresh`). numba
+    compiles (or loads its cache) at the first call: until the kernel has a compiled
+    signature, calls hold the group's compile lock (numba's cache is not safe against
+    concurrent writers)."""
     kernel = _compiled.get(name)
     if kernel is None:
         if not HAVE_NUMBA:
             raise ObserverError(f"the compiled {name} needs numba (pip install numba)")
         with compile_lock(name):
-            kernel = _compiled[name] = numba.njit(cache=True)(source())
-            refresh([kernel], sources)
+            dispatcher = numba.njit(cache=True)(source())
+            refresh([dispatcher], sources)
+        kernel = _compiled[name] = _locked_until_compiled(name, dispatcher)
     return kernel
+
+
+def _locked_until_compiled(name: str, dispatcher: Any) -> Callable[..., Any]:
+    def call(*args: Any) -> Any:
+        if dispatcher.signatures:
+            return dispatcher(*args)
+        with compile_lock(name):
+            return dispatcher(*args)
+
+    call.__doc__ = dispatcher.__doc__
+    return call
 
 
 def sources_digest(sources: Iterable[Path]) -> str:
