@@ -161,6 +161,7 @@ def test_score_run_on_an_output(tmp_path: Path) -> None:
     assert 0.0 < s.map_error < 1.0
 
 
+@pytest.mark.slow
 def test_score_outputs_scores_the_smoother(tmp_path: Path) -> None:
     """A run with the smoother: its output scored like the estimate, from the same reading;
     a run without it has no smoothed score."""

@@ -176,7 +176,7 @@ def _recompress(source: Path, target: Path, compression: str) -> None:
             writer.write(conns[c.id], t, data)
 
 
-@pytest.mark.parametrize("compression", ["bz2", "lz4"])
+@pytest.mark.parametrize("compression", [pytest.param("bz2", marks=pytest.mark.slow), "lz4"])
 def test_compressed_chunks_run_to_the_bytes_of_the_message_run(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compression: str
 ) -> None:

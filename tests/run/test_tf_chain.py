@@ -59,6 +59,7 @@ def test_tf_landmarks_give_the_run_of_detections(tmp_path: Path, fmt: str) -> No
     _same(data, ref_data, 1e-9)
 
 
+@pytest.mark.slow
 def test_every_reader_gives_the_same_sparse_tf_run(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

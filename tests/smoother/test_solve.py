@@ -138,6 +138,7 @@ def test_too_little_data() -> None:
     assert "fewer than two" in result.reason
 
 
+@pytest.mark.slow
 def test_translation_recovered(log: Path, tmp_path: Path) -> None:
     """A 5 cm error in the configured camera translation: the smoother's correction is
     within three of its standard deviations (and 1 mm) of the error's opposite."""
