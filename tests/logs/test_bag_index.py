@@ -123,19 +123,12 @@ def _sha(path: Path) -> str:
 _SLOW = pytest.mark.slow
 
 
-@pytest.mark.parametrize(
-    "kind",
-    ["lislam", *(pytest.param(k, marks=_SLOW) for k in ("fiducial", "apriltag", "vision"))],
-)
-def test_chunked_run_writes_the_bytes_of_the_message_run(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kind: str
+def _assert_chunked_run_is_the_message_run(
+    bag: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    bag = tmp_path / "f8.bag"
-    # 12 s: more inputs than one block, so releases happen inside chunks too
-    write_simulation(
-        simulate(Figure8Scenario(duration=12.0, seed=3)), bag, fmt="ros1", detections=kind
-    )
-    used: list[int] = []
+    """``bag`` runs through the chunk path (checked by a spy) to the bytes of the message
+    path's run."""
+    used: list[bool] = []
     real = bag_index.open_chunked_bag
 
     def spy(path: Path) -> bag_index.ChunkedBag | None:
@@ -150,6 +143,21 @@ def test_chunked_run_writes_the_bytes_of_the_message_run(
     monkeypatch.setattr(pipeline, "CHUNKED_READ", False)
     run_log(bag, tmp_path / "messages.mcap", RunConfig())
     assert _sha(tmp_path / "chunked.mcap") == _sha(tmp_path / "messages.mcap")
+
+
+@pytest.mark.parametrize(
+    "kind",
+    ["lislam", *(pytest.param(k, marks=_SLOW) for k in ("fiducial", "apriltag", "vision"))],
+)
+def test_chunked_run_writes_the_bytes_of_the_message_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kind: str
+) -> None:
+    bag = tmp_path / "f8.bag"
+    # 12 s: more inputs than one block, so releases happen inside chunks too
+    write_simulation(
+        simulate(Figure8Scenario(duration=12.0, seed=3)), bag, fmt="ros1", detections=kind
+    )
+    _assert_chunked_run_is_the_message_run(bag, tmp_path, monkeypatch)
 
 
 def _recompress(source: Path, target: Path, compression: str) -> None:
@@ -186,18 +194,4 @@ def test_compressed_chunks_run_to_the_bytes_of_the_message_run(
     _recompress(plain, bag, compression)
     assert _rosbags(bag) == _rosbags(plain)
     assert f"compression={compression}".encode() in bag.read_bytes()
-    used: list[bool] = []
-    real = bag_index.open_chunked_bag
-
-    def spy(path: Path) -> bag_index.ChunkedBag | None:
-        found = real(path)
-        used.append(found is not None)
-        return found
-
-    monkeypatch.setattr(pipeline, "open_chunked_bag", spy)
-    run_log(bag, tmp_path / "chunked.mcap", RunConfig())
-    assert used
-    assert all(used)
-    monkeypatch.setattr(pipeline, "CHUNKED_READ", False)
-    run_log(bag, tmp_path / "messages.mcap", RunConfig())
-    assert _sha(tmp_path / "chunked.mcap") == _sha(tmp_path / "messages.mcap")
+    _assert_chunked_run_is_the_message_run(bag, tmp_path, monkeypatch)
