@@ -64,9 +64,6 @@ def gather_rows(buf: Bytes, starts: Ints, size: int) -> Bytes:
     return by_byte
 
 
-_gather = gather_rows
-
-
 def _u32(rows: Bytes, at: int) -> Ints:
     return rows[:, at : at + 4].copy().view("<u4")[:, 0].astype(np.int64)
 
@@ -75,7 +72,7 @@ def header_stamps(buf: Bytes, starts: Ints, sizes: Ints) -> Ints:
     """Header stamps [ns] of messages that start with a header (``-2**63`` where the
     bytes cannot hold one or the nanoseconds are out of range)."""
     ok = sizes >= 16
-    heads = _gather(buf, np.where(ok, starts, 0), 16)
+    heads = gather_rows(buf, np.where(ok, starts, 0), 16)
     sec = heads[:, 4:8].copy().view("<i4")[:, 0].astype(np.int64)
     nsec = _u32(heads, 8)
     ok &= nsec < _NS
@@ -119,7 +116,7 @@ def fixed(buf: Bytes, starts: Ints, sizes: Ints, body: int) -> Fixed | None:
     followed by exactly ``body`` bytes; None otherwise."""
     if not len(starts) or not np.all(sizes == sizes[0]) or sizes[0] < 16:
         return None
-    rows = _gather(buf, starts, int(sizes[0]))
+    rows = gather_rows(buf, starts, int(sizes[0]))
     length = _u32(rows, 12)
     if not np.all(length == length[0]) or 16 + int(length[0]) + body != rows.shape[1]:
         return None
@@ -170,13 +167,13 @@ def transform_stamped(  # noqa: PLR0911
     ``geometry_msgs/TransformStamped`` messages with one frame_id length."""
     if not len(starts) or np.any(sizes < 20):
         return None
-    length = _u32(_gather(buf, starts, 16), 12)
+    length = _u32(gather_rows(buf, starts, 16), 12)
     if not np.all(length == length[0]):
         return None
     at = starts + 16 + length
     if np.any(at + 4 > starts + sizes):
         return None
-    child = _u32(_gather(buf, at, 4), 0)
+    child = _u32(gather_rows(buf, at, 4), 0)
     if np.any(20 + length + child + TRANSFORM_BODY != sizes):
         return None
     stamps = header_stamps(buf, starts, sizes)
@@ -188,7 +185,7 @@ def transform_stamped(  # noqa: PLR0911
             names.append(buf[s : s + c].tobytes().decode())
         except UnicodeDecodeError:
             return None
-    body = _gather(buf, at + 4 + child, TRANSFORM_BODY)
+    body = gather_rows(buf, at + 4 + child, TRANSFORM_BODY)
     values = body.copy().view("<f8").astype(np.float64)
     return (stamps, names, values) if _finite(values) else None
 
