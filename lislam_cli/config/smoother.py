@@ -32,7 +32,7 @@ class SmootherSettings:
     robust: str = "cauchy"
     robust_width: float = 3.0  # the kernel's width in standard deviations
     max_iterations: int = 100
-    relative_tolerance: float = 1e-6  # LM stops when the cost changes less than this
+    cost_tolerance: float = 1e-3  # LM stops when an iteration lowers the cost (half chi^2) less
     estimate_rotation: bool = True  # a constant camera-IMU rotation (correction)
     estimate_time_offset: bool = True  # a constant detection time offset
     max_time_offset: float = 0.2  # [s] the largest offset searched
@@ -57,7 +57,7 @@ class SmootherSettings:
 
 _POSITIVE = (
     "gyro_noise", "accel_noise", "gyro_walk", "accel_walk", "landmark_noise", "robust_width",
-    "relative_tolerance", "rotation_prior", "max_time_offset", "time_offset_step",
+    "cost_tolerance", "rotation_prior", "max_time_offset", "time_offset_step",
     "translation_prior", "segment_length", "segment_overlap", "max_keyframe_gap",
 )  # fmt: skip
 _FLAGS = ("estimate_rotation", "estimate_time_offset", "estimate_translation")
@@ -77,6 +77,11 @@ def parse_smoother(data: Mapping[str, Any] | bool) -> SmootherSettings:
     if isinstance(data, bool):
         return SmootherSettings(enabled=data)
     allowed = {f.name for f in fields(SmootherSettings)}
+    if "relative_tolerance" in data:
+        raise ConfigError(
+            "config key smoother.relative_tolerance was replaced by smoother.cost_tolerance: "
+            "LM stops when an iteration lowers the cost (half a chi-square) by less than it"
+        )
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ConfigError(

@@ -32,10 +32,6 @@ Array = NDArray[np.float64]
 
 log = logging.getLogger(__name__)
 
-#: LM also stops when the cost falls by less than this (half a chi-square: nothing
-#: measurable; noise-free logs otherwise creep on in relative steps)
-_ABSOLUTE_TOLERANCE = 1e-3
-
 
 @dataclass(frozen=True)
 class Failure:
@@ -102,8 +98,12 @@ def solve(
     built = g.build_graph(data, settings, keys, init.start, R0, link)
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(settings.max_iterations)
-    params.setRelativeErrorTol(settings.relative_tolerance)
-    params.setAbsoluteErrorTol(_ABSOLUTE_TOLERANCE)
+    # The stop is absolute, in the cost's own unit (half a chi-square; one posterior
+    # standard deviation along any direction costs 1/2). A relative stop scales with the
+    # log: at 1e-6 it let the 60-s car stop 0.25 above its minimum, in a flat valley, where
+    # the two starts ended 0.4 m apart (docs/smoother.md, "Where LM stops").
+    params.setRelativeErrorTol(0.0)
+    params.setAbsoluteErrorTol(settings.cost_tolerance)
     # Marquardt's damping: each variable damped by its own curvature (the Hessian's
     # diagonal), not one identity for all. The state mixes metres over a kilometre, radians,
     # biases and a 1e-4 gauge, and along a weakly determined direction (a level drive's tilt

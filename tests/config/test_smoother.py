@@ -44,6 +44,8 @@ def test_forms() -> None:
         ({"estimate_translation": "yes"}, "smoother.estimate_translation must be true or"),
         ({"segment_length": -1.0}, "smoother.segment_length must be finite and > 0"),
         ({"translation_solves": 0}, "smoother.translation_solves must be an integer >= 1"),
+        ({"cost_tolerance": 0.0}, "smoother.cost_tolerance must be finite and > 0"),
+        ({"relative_tolerance": 1e-6}, "relative_tolerance was replaced by smoother.cost_tol"),
     ],
 )
 def test_bad_values(data: dict[str, object], match: str) -> None:
