@@ -12,7 +12,9 @@ from ``--realdata`` (``../shared/realdata``; skipped when absent) EuRoC V1_02 (a
 bags with ``fiducial_msgs`` detections (``../shared/peers.md``). Each log is cached in
 ``DIR/logs`` under the SHA-256 of its definition, its input files and the simulator's and
 writers' sources: a second run builds nothing. ``--holdout`` adds the cases kept aside
-(another fast flight, a slow indoor walk), reported in their own table.
+(another fast flight, a slow indoor walk and, with ``--realdata``, every real recording
+again with another landmark layout: seed 11, 25 landmarks instead of 40), reported in their
+own table.
 
 Estimators are columns, each a run configuration (``lislam run --config``): by default the
 observer (the defaults) and, when this lislam accepts ``estimator: inekf``, the invariant
@@ -140,7 +142,24 @@ def cases(realdata: Path | None, holdout: bool, duration: float | None) -> list[
                 out.append(_euroc_case(f"broad-{trial}", folder, broad / "cam0_sensor.yaml"))
     if holdout:
         out += [_sim_case(name, duration, holdout=True) for name in HOLDOUT_CASES]
+        out += [_layout(c) for c in out if c.inputs and not c.holdout and c.blackout is None]
     return out
+
+
+#: The held-out layout of a real recording: another seed, fewer landmarks.
+HOLDOUT_LAYOUT = {"seed": 11, "n_landmarks": 25}
+
+
+def _layout(case: Case) -> Case:
+    """``case`` (a real recording) with the held-out landmark layout."""
+    folder, camera = case.inputs[0].parent, case.inputs[2]
+    name = f"{case.name}-layout{HOLDOUT_LAYOUT['seed']}"
+    rot = (0.0, 0.0, 0.0)
+    if case.name.endswith("rotation-5deg"):
+        axis = np.asarray(ROTATION_ERROR_AXIS) / np.linalg.norm(ROTATION_ERROR_AXIS)
+        rot = tuple(float(c) for c in math.radians(5.0) * axis)  # type: ignore[assignment]
+    out = _euroc_case(name, folder, camera, rotation_error=rot, **HOLDOUT_LAYOUT)
+    return dataclasses.replace(out, holdout=True)
 
 
 def _sha256(path: Path) -> str:
