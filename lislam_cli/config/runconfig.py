@@ -29,7 +29,13 @@ from lislam_cli.config.smoother import SmootherSettings, parse_smoother
 from lislam_cli.config.validate import check_keys, choice, mapping, number, vector
 from lislam_cli.core import so3
 from lislam_cli.errors import ConfigError
-from lislam_cli.inekf.filter import HandoverSettings, ImuNoise, InekfSettings, InitialStd
+from lislam_cli.inekf.filter import (
+    HANDOVER_STARTS,
+    HandoverSettings,
+    ImuNoise,
+    InekfSettings,
+    InitialStd,
+)
 from lislam_cli.observer.gains import ROS_GRAVITY, Gains, Gravity
 from lislam_cli.observer.initial import InitialEstimate
 from lislam_cli.observer.reference import (
@@ -178,11 +184,18 @@ class RunConfig:
             },
             # only where it is used: the other estimators' metadata stays as it was
             **(
-                {"handover": dict(vars(self.handover))}
-                if self.estimator == "observer+inekf"
+                {"handover": self._handover_dict()}
+                if self.estimator == "observer+inekf" or self.gain_mode == "information"
                 else {}
             ),
         }
+
+    def _handover_dict(self) -> dict[str, Any]:
+        """``handover`` (``start`` only when it is not the default: outputs as before)."""
+        out: dict[str, Any] = dict(vars(self.handover))
+        if out["start"] == "frame":
+            del out["start"]
+        return out
 
 
 def _gains(data: Mapping[str, Any]) -> Gains:
@@ -359,8 +372,13 @@ def _inekf(data: Mapping[str, Any], gravity: Gravity) -> InekfSettings:
 def _handover(data: Mapping[str, Any]) -> HandoverSettings:
     """The hand-over of ``estimator: observer+inekf`` (``docs/inekf.md``)."""
     check_keys("handover", data, set(HandoverSettings.__dataclass_fields__))
+    values: dict[str, Any] = {
+        n: number(f"handover.{n}", v) for n, v in data.items() if n != "start"
+    }
+    if "start" in data:
+        values["start"] = choice("handover.start", data["start"], list(HANDOVER_STARTS))
     try:
-        return HandoverSettings(**{n: number(f"handover.{n}", v) for n, v in data.items()})
+        return HandoverSettings(**values)
     except ConfigError as err:
         raise ConfigError(f"config key {err}") from err
 

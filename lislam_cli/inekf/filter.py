@@ -103,6 +103,10 @@ class InitialStd:
         _positive("inekf.initial_std", vars(self))
 
 
+#: ``handover.start``: where the filter the hand-over starts begins (``run.rewind``).
+HANDOVER_STARTS = ("frame", "log")
+
+
 @dataclass(frozen=True)
 class HandoverSettings:
     """The filter started from another estimator's estimate (``estimator: observer+inekf``,
@@ -116,9 +120,16 @@ class HandoverSettings:
     landmark: float = 0.1  # [m] every landmark of the map
     quantile: float = 0.99  # of chi-square(3 m) per frame of m known landmarks
     min_dof: float = 30.0  # consecutive passing frames until 3 m summed over them reaches it
+    #: where the filter starts: ``frame`` (the frame where the test passed) or ``log`` (the
+    #: log's first IMU sample, from that estimate carried back: ``run.rewind``)
+    start: str = "frame"
 
     def __post_init__(self) -> None:
-        _positive("handover", vars(self))
+        _positive("handover", {k: v for k, v in vars(self).items() if k != "start"})
+        if self.start not in HANDOVER_STARTS:
+            raise ConfigError(
+                f"handover.start must be one of {', '.join(HANDOVER_STARTS)}, got {self.start!r}"
+            )
         if not self.quantile < 1.0:
             raise ConfigError(f"handover.quantile must be < 1, got {self.quantile!r}")
 

@@ -33,7 +33,7 @@ from lislam_cli.core.frames import FrameTree, StaticTransform, Transform
 from lislam_cli.evaluation.alignment import FourDofSums
 from lislam_cli.evaluation.instant import InstantErrors
 from lislam_cli.evaluation.instant_batch import BlockErrors, MapSnapshots, block_errors
-from lislam_cli.inekf.blocks import InekfBlockEstimator, InekfBlockResult
+from lislam_cli.inekf.blocks import InekfBlockEstimator, InekfBlockResult, InekfStart
 from lislam_cli.inekf.filter import HandoverSettings, InekfSettings
 from lislam_cli.inekf.star import StarSettings
 from lislam_cli.logs.write import McapLogWriter
@@ -179,15 +179,18 @@ def make_estimator(
     backend: str,
     handover: HandoverSettings | None = None,
     information: bool = False,
+    start: InekfStart | None = None,
 ) -> AnyBlockEstimator:
     """The block estimator ``estimator`` names (``observer``, ``inekf`` or
     ``observer+inekf``: ``run.handover``); the baseline takes its gravity from the
-    observer's settings (one source)."""
+    observer's settings (one source); ``start``: the hand-over's filter from the first IMU
+    sample (``handover.start: log``, ``run.rewind``)."""
     hand = HandoverSettings() if handover is None else handover
     if estimator == "observer+inekf":
-        return HandoverBlockEstimator(observer, inekf, hand, initial, backend)
+        return HandoverBlockEstimator(observer, inekf, hand, initial, backend, start=start)
     if information:  # the observer's gains from information (``observer.gains``)
-        return HandoverBlockEstimator(observer, inekf, hand, initial, backend, StarSettings(inekf))
+        info = StarSettings(inekf)
+        return HandoverBlockEstimator(observer, inekf, hand, initial, backend, info, start)
     if estimator == "inekf":
         return InekfBlockEstimator(replace(inekf, gravity=observer.gravity), initial, backend)
     return BlockEstimator(observer, initial, backend)
@@ -203,6 +206,7 @@ class BlockRun:
         imu_frame: str,
         true_map: LandmarkMap | None,
         truth_frame: str = "world",
+        start: InekfStart | None = None,
     ) -> None:
         self.config = config
         self.writer = writer
@@ -222,6 +226,7 @@ class BlockRun:
             config.backend,
             config.handover,
             config.gain_mode == "information",
+            start,
         )
         self.first_ns: int | None = None
         self.last_ns: int | None = None

@@ -39,7 +39,7 @@ from lislam_cli.core.events import LandmarkFrame
 from lislam_cli.inekf import star
 from lislam_cli.inekf.blocks import InekfBlockEstimator, InekfBlockResult, InekfStart
 from lislam_cli.inekf.filter import HandoverSettings, InekfSettings, InekfState
-from lislam_cli.inekf.starblocks import StarBlockEstimator
+from lislam_cli.inekf.starblocks import StarBlockEstimator, StarStart
 from lislam_cli.observer.blocks import (
     FRAME,
     IMU,
@@ -174,6 +174,8 @@ class HandoverBlockEstimator:
         initial: InitialEstimate,
         backend: str = "auto",
         information: star.StarSettings | None = None,
+        start: InekfStart | None = None,
+        start_reason: str = "the hand-over's estimate carried back (handover.start: log)",
     ) -> None:
         self.observer = BlockEstimator(observer, initial, backend)
         self.backend = self.observer.backend
@@ -193,12 +195,20 @@ class HandoverBlockEstimator:
         self.frames_before_imu = 0
         self._dof = 0  # degrees of freedom of the current run of passing frames
         self._frames_in_run = 0
+        self._passed: set[int] = set()  # the known landmarks of the current run's frames
         self._first_seen: dict[int, int] = {}  # landmark id: stamp of its first frame
         self._min_age = min_age(handover, self.inekf_settings.landmark, observer.gravity.magnitude)
+        #: the filter's start where the test passed (the observer's estimate), once it has,
+        #: and the landmarks whose innovations passed in the run of frames that ended there
+        self.handed: InekfStart | None = None
+        self.verified: frozenset[int] = frozenset()
+        # ``handover.start: log`` (``run.rewind``): the filter from the first IMU sample
+        self._preset = start
+        self._preset_reason = start_reason
 
     @property
     def started(self) -> bool:
-        return self.observer.started
+        return self.observer.started or (self.filter is not None and self._preset is not None)
 
     @property
     def target(self) -> str:
@@ -220,13 +230,43 @@ class HandoverBlockEstimator:
 
     def run(self, block: Block) -> BlockResult:
         """Process one block (after the previous one)."""
-        run = self._run_observer if self.filter is None else self._run_filter
-        result = run(block)
+        if self._preset is not None and not self.events:
+            result = self._run_preset(block, self._preset)
+        else:
+            run = self._run_observer if self.filter is None else self._run_filter
+            result = run(block)
         self.imu += len(block.imu_stamps)
         applied = sum(f.applied for f in result.frames)
         self.frames += applied
         self.frames_before_imu += len(result.frames) - applied
         return result
+
+    def _run_preset(self, block: Block, start: InekfStart) -> BlockResult:
+        """``handover.start: log``: the filter from the IMU sample at ``start``'s stamp on
+        (the first of the log, or of the first frame with verified landmarks:
+        ``run.rewind``); the events before it are the observer's."""
+        t = start.state.stamp_ns
+        at = np.flatnonzero((block.kinds == IMU) & (_event_stamps(block) == t))
+        if len(at) == 0:  # before the start: the observer's, without the test
+            return self.observer.run(block)
+        a = int(at[0])
+        self._begin(start, self._preset_reason)
+        if a == 0:
+            return self._run_filter(block)
+        head, rest = split(block, 0, a), split(block, a, len(block.kinds))
+        before = _observer_map(self.observer)
+        return concat([(head, self.observer.run(head)), (rest, self._run_filter(rest))], before)
+
+    def _begin(self, start: InekfStart, reason: str) -> None:
+        """Start the filter the observer hands over to at ``start``."""
+        if self.information is None:
+            self.filter = InekfBlockEstimator.resume(self.inekf_settings, start, self.backend)
+        else:
+            up = self.inekf_settings.gravity.vector
+            self.filter = StarBlockEstimator.resume(
+                self.information, _gauge(start, up), self.backend
+            )
+        self.events.append(HandoverEvent(start.state.stamp_ns, self.target, reason))
 
     def _run_filter(self, block: Block) -> BlockResult:
         assert self.filter is not None
@@ -249,6 +289,14 @@ class HandoverBlockEstimator:
         if failure is None:
             return result
         g = good.state
+        if not self.observer.started:  # the filter ran from the first sample (preset)
+            self.observer = BlockEstimator(self.observer.settings, _initial(good), self.backend)
+            why = f"{failure}; the observer starts from the filter's estimate (not its map)"
+            self.events.append(HandoverEvent(g.stamp_ns, "observer", why))
+            self.filter = None
+            self._dof = self._frames_in_run = 0
+            self._passed.clear()
+            return self._run_observer(block)
         self.observer.restart(
             g.R, g.v, g.x, np.concatenate([g.b_g, g.b_a]), g.ids, g.p, g.stamp_ns, good.held,
             good.last_frame_ns,
@@ -257,6 +305,7 @@ class HandoverBlockEstimator:
         self.events.append(HandoverEvent(g.stamp_ns, "observer", reason))
         self.filter = None
         self._dof = self._frames_in_run = 0
+        self._passed.clear()
         return self._run_observer(block)
 
     def _run_observer(self, block: Block) -> BlockResult:
@@ -299,25 +348,22 @@ class HandoverBlockEstimator:
         bound = chi2_quantile(self.handover.quantile, 3 * m)
         if not (stat <= bound):
             self._dof = self._frames_in_run = 0
+            self._passed.clear()
             return False
+        self._passed.update(int(i) for i in c.ids[known].tolist())
         self._dof += 3 * m
         self._frames_in_run += 1
         if self._dof < self.handover.min_dof:
             return False
         assert held is not None  # a frame was applied, so a sample is held
         start = self._start(state, held, last)
-        if self.information is None:
-            self.filter = InekfBlockEstimator.resume(self.inekf_settings, start, self.backend)
-        else:
-            self.filter = StarBlockEstimator.resume(
-                self.information, _gauge(start, self.inekf_settings.gravity.vector), self.backend
-            )
+        self.handed, self.verified = start, frozenset(self._passed)
         reason = (
             f"{self._frames_in_run} consecutive frames ({self._dof} degrees of freedom) had "
             f"innovations inside the {self.handover.quantile:g} chi-square bound of the "
             f"hand-over covariance (last frame: {stat:.1f} <= {bound:.1f}, {m} landmarks)"
         )
-        self.events.append(HandoverEvent(state.stamp_ns, self.target, reason))
+        self._begin(start, reason)
         return True
 
     def _start(self, s: ObserverState, held: Array, last: int) -> InekfStart:
@@ -339,6 +385,29 @@ def _gauge(start: InekfStart, up: Array) -> InekfStart:
     is lost in propagation (measured: a still robot drifted 10 cm/min from a
     1 m / 1 rad, 0.7 cm/min, as the dense filter, with the gauge fixed)."""
     return replace(start, state=replace(start.state, P=star.fix_gauge(start.state.P, up)))
+
+
+def _initial(good: InekfStart | StarStart) -> InitialEstimate:
+    s = good.state
+    return InitialEstimate(
+        tuple(tuple(float(c) for c in row) for row in s.R), _triple(s.v), _triple(s.x),
+        _triple(s.b_g), _triple(s.b_a),
+    )  # fmt: skip
+
+
+def _triple(a: Array) -> tuple[float, float, float]:
+    return float(a[0]), float(a[1]), float(a[2])
+
+
+def _event_stamps(block: Block) -> NDArray[np.int64]:
+    """The stamp of every event of ``block``."""
+    out = np.zeros(len(block.kinds), dtype=np.int64)
+    imu, query, frame = block.kinds == IMU, block.kinds == QUERY, block.kinds == FRAME
+    out[imu] = block.imu_stamps[block.index[imu]]
+    out[query] = block.query_stamps[block.index[query]]
+    f_stamps = np.array([f.stamp_ns for f in block.frames], dtype=np.int64)
+    out[frame] = f_stamps[block.index[frame]]
+    return out
 
 
 def _observer_map(est: BlockEstimator) -> tuple[IdArray, Array]:

@@ -54,6 +54,7 @@ from mcap.reader import make_reader
 from lislam_cli.config.runconfig import RunConfig
 from lislam_cli.core.tf_chain import DynamicEdges
 from lislam_cli.errors import ConfigError, LogError
+from lislam_cli.inekf.blocks import InekfStart
 from lislam_cli.logs.bag_index import ChunkedBag, open_chunked_bag
 from lislam_cli.logs.db3_index import ChunkedDb3, open_chunked_db3
 from lislam_cli.logs.mcap_index import ChunkedMcap, open_chunked
@@ -68,16 +69,23 @@ from lislam_cli.msgs.topics import (
     TRUTH_VELOCITY_TOPIC,
 )
 from lislam_cli.run import reorder as collecting
-from lislam_cli.run.blocks import SETTLED_AFTER_NS, AnyBlockEstimator, BlockRun, ErrorSummary
+from lislam_cli.run.blocks import (
+    SETTLED_AFTER_NS,
+    AnyBlockEstimator,
+    BlockRun,
+    ErrorSummary,
+    make_estimator,
+)
 from lislam_cli.run.chunks import ChunkRead, chunk_readable
 from lislam_cli.run.groundtruth import load_map_file
-from lislam_cli.run.handover import HandoverBlockEstimator
+from lislam_cli.run.handover import HandoverBlockEstimator, min_age
 from lislam_cli.run.inputs import Inputs, imu_frame_of, read_static_transforms
 from lislam_cli.run.pixels import pixel_detections
 from lislam_cli.run.prepass import PrepassDone, PrepassResult, PrepassRun, second_pass
 from lislam_cli.run.prepass import enabled as prepass_enabled
 from lislam_cli.run.read import BlockSink, Feed, ProgressCallback, Read
 from lislam_cli.run.reorder import Collector
+from lislam_cli.run.rewind import RewindDone, RewindRun
 from lislam_cli.run.smoothed import SmoothedRun, concat_truths, summary_of, write_smoothed
 from lislam_cli.run.smoothed import metadata as smoothed_metadata
 from lislam_cli.run.tf_chain import dynamic_tf_topics, read_dynamic_edges, tf_landmark_topics
@@ -296,6 +304,31 @@ def _run_prepass(
     return sink.result()
 
 
+def _rewinds(config: RunConfig) -> bool:
+    """Whether the run starts the hand-over's filter at the first IMU sample."""
+    handing = config.estimator == "observer+inekf" or config.gain_mode == "information"
+    return handing and config.handover.start == "log"
+
+
+def _run_rewind(
+    reader: Log, input_path: Path, config: RunConfig, progress: ProgressCallback | None
+) -> InekfStart | None:
+    """Read the log until the observer hands over (``run.rewind``); its estimate carried
+    back to the first IMU sample (None: no hand-over, the run is the observer's)."""
+    stream = _Stream(reader, config, input_path)
+    est = make_estimator(
+        config.estimator, config.observer, config.inekf, config.initial, config.backend,
+        config.handover, config.gain_mode == "information",
+    )  # fmt: skip
+    assert isinstance(est, HandoverBlockEstimator)
+    g = config.observer.gravity.magnitude
+    sink = RewindRun(est, min_age(config.handover, config.inekf.landmark, g))
+    stream.attach(sink)
+    with contextlib.suppress(RewindDone):
+        stream.read_all(progress)
+    return sink.start()
+
+
 def run_log(
     input_path: Path,
     output_path: Path | None = None,
@@ -327,12 +360,17 @@ def run_log(
             prepass = _run_prepass(reader, input_path, config, prepass_progress)
             observer, initial = second_pass(config.observer, config.initial, prepass)
             run_config = replace(config, observer=observer, initial=initial)
+        rewound = None
+        if _rewinds(config):
+            rewound = _run_rewind(reader, input_path, run_config, prepass_progress)
         damage = reader.damage
         stream = _Stream(reader, config, input_path)
         topics, inputs, collector = stream.topics, stream.inputs, stream.collector
         warnings: list[str] = []
         with McapLogWriter(out, force=force, inputs=(input_path,), sequences=True) as writer:
-            run = BlockRun(run_config, writer, stream.imu_frame, true_map, truth_frame(config))
+            run = BlockRun(
+                run_config, writer, stream.imu_frame, true_map, truth_frame(config), rewound
+            )
             if config.smoother.enabled:
                 run.recording = Recording(config.observer.gravity.vector)
             stream.attach(run)
