@@ -292,17 +292,17 @@ class HandoverBlockEstimator:
         if not self.observer.started:  # the filter ran from the first sample (preset)
             self.observer = BlockEstimator(self.observer.settings, _initial(good), self.backend)
             why = f"{failure}; the observer starts from the filter's estimate (not its map)"
-            self.events.append(HandoverEvent(g.stamp_ns, "observer", why))
-            self.filter = None
-            self._dof = self._frames_in_run = 0
-            self._passed.clear()
-            return self._run_observer(block)
+            return self._back_to_observer(g.stamp_ns, why, block)
         self.observer.restart(
             g.R, g.v, g.x, np.concatenate([g.b_g, g.b_a]), g.ids, g.p, g.stamp_ns, good.held,
             good.last_frame_ns,
         )  # fmt: skip
         reason = f"{failure}; the observer restarts from the filter's estimate at {g.stamp_ns} ns"
-        self.events.append(HandoverEvent(g.stamp_ns, "observer", reason))
+        return self._back_to_observer(g.stamp_ns, reason, block)
+
+    def _back_to_observer(self, stamp_ns: int, why: str, block: Block) -> BlockResult:
+        """Record the change, drop the filter, start the test again, run ``block``."""
+        self.events.append(HandoverEvent(stamp_ns, "observer", why))
         self.filter = None
         self._dof = self._frames_in_run = 0
         self._passed.clear()
