@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 from lislam_cli.core import so3
 from lislam_cli.errors import ConfigError, ObserverError
 from lislam_cli.observer.gains import ROS_GRAVITY, Gravity
-from lislam_cli.observer.reference import require_unique_ids
+from lislam_cli.observer.reference import held_flow, require_unique_ids
 
 __all__ = [
     "ROBOT",
@@ -282,11 +282,8 @@ def flow(
     interval."""
     w = np.asarray(gyro, dtype=np.float64) - state.b_g
     a = np.asarray(accel, dtype=np.float64) - state.b_a
-    phi = w * h
     R, v, x = state.R, state.v, state.x
-    R1 = R @ so3.exp(phi)
-    v1 = v + (R @ (so3.gamma1(phi) @ a)) * h + g * h
-    x1 = x + v * h + (R @ (so3.gamma2(phi) @ a)) * (h * h) + g * (0.5 * h * h)
+    R1, v1, x1 = held_flow(R, v, x, w, a, h, g)
     return R1, v1, x1, transition(R, v, x, R1, v1, x1, h, g)
 
 

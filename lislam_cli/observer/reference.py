@@ -41,6 +41,7 @@ __all__ = [
     "PrepassSettings",
     "correct",
     "effective_gains",
+    "held_flow",
     "initial_state",
     "propagate",
     "require_unique_ids",
@@ -243,16 +244,22 @@ def propagate(
     h = (stamp_ns - state.stamp_ns) * 1e-9
     if h == 0.0:
         return state
-    omega = gyro - state.b_g
-    a = accel - state.b_a
+    R, v, x = held_flow(state.R, state.v, state.x, gyro - state.b_g, accel - state.b_a, h,
+                        gravity.vector)  # fmt: skip
+    return replace(state, stamp_ns=stamp_ns, R=R, v=v, x=x)
+
+
+def held_flow(
+    R: Array, v: Array, x: Array, omega: Array, a: Array, h: float, g: Array
+) -> tuple[Array, Array, Array]:
+    """Eq. (2) over ``h`` seconds of the body-frame input ``omega``, ``a`` held constant
+    (bias-corrected), gravity ``g``: ``R exp(omega h)``, ``v + R Gamma1 a h + g h``,
+    ``x + v h + R Gamma2 a h^2 + g h^2 / 2``."""
     phi = omega * h
-    g = gravity.vector
-    return replace(
-        state,
-        stamp_ns=stamp_ns,
-        R=state.R @ so3.exp(phi),
-        v=state.v + (state.R @ (so3.gamma1(phi) @ a)) * h + g * h,
-        x=state.x + state.v * h + (state.R @ (so3.gamma2(phi) @ a)) * (h * h) + g * (0.5 * h * h),
+    return (
+        R @ so3.exp(phi),
+        v + (R @ (so3.gamma1(phi) @ a)) * h + g * h,
+        x + v * h + (R @ (so3.gamma2(phi) @ a)) * (h * h) + g * (0.5 * h * h),
     )
 
 

@@ -36,6 +36,7 @@ from lislam_cli.core.events import LandmarkFrame
 from lislam_cli.inekf.blocks import InekfStart
 from lislam_cli.inekf.filter import ROBOT, InekfState
 from lislam_cli.observer.blocks import Block
+from lislam_cli.observer.reference import held_flow
 from lislam_cli.run.handover import HandoverBlockEstimator
 from lislam_cli.run.reorder import Released
 from lislam_cli.smoother.guess import map_fit
@@ -108,24 +109,15 @@ def _dead_reckoning(
     w = imu[:, :3] - b[:3]
     a = imu[:, 3:] - b[3:]
     k = len(stamps)
-    h = np.append(np.diff(stamps) * 1e-9, 0.0)
+    h = np.diff(stamps) * 1e-9
     v, x = np.zeros((k, 3)), np.zeros((k, 3))
     for j in range(k - 1):
-        phi = w[j] * h[j]
-        v[j + 1] = v[j] + (R[j] @ (so3.gamma1(phi) @ a[j])) * h[j] + g * h[j]
-        x[j + 1] = (
-            x[j]
-            + v[j] * h[j]
-            + (R[j] @ (so3.gamma2(phi) @ a[j])) * h[j] ** 2
-            + g * (0.5 * h[j] ** 2)
-        )
+        _, v[j + 1], x[j + 1] = held_flow(R[j], v[j], x[j], w[j], a[j], float(h[j]), g)
     out_R, out_x = np.empty((len(at), 3, 3)), np.empty((len(at), 3))
     for i, t in enumerate(at.tolist()):
         j = int(np.searchsorted(stamps, t, side="right")) - 1
         s = (t - int(stamps[j])) * 1e-9
-        phi = w[j] * s
-        out_R[i] = R[j] @ so3.exp(phi)
-        out_x[i] = x[j] + v[j] * s + (R[j] @ (so3.gamma2(phi) @ a[j])) * s * s + g * (0.5 * s * s)
+        out_R[i], _, out_x[i] = held_flow(R[j], v[j], x[j], w[j], a[j], s, g)
     return out_R, out_x
 
 
