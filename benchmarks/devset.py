@@ -122,14 +122,20 @@ def _euroc_case(name: str, folder: Path, camera: Path, **changes: Any) -> Case:
     return Case(name, lambda: load_euroc(sc), spec, inputs, "ros1", "fiducial", blackout)
 
 
+def _rotation_5deg() -> tuple[float, float, float]:
+    """The rotation-error case's rotation vector: 5 degrees about ``ROTATION_ERROR_AXIS``."""
+    axis = np.asarray(ROTATION_ERROR_AXIS) / np.linalg.norm(ROTATION_ERROR_AXIS)
+    x, y, z = (float(c) for c in math.radians(5.0) * axis)
+    return x, y, z
+
+
 def cases(realdata: Path | None, holdout: bool, duration: float | None) -> list[Case]:
     """The development set (``holdout``: with the cases kept aside)."""
     out = [_sim_case(name, duration) for name in CASES]
     if realdata is not None:
         v102 = realdata / "euroc_v1_02_medium"
         cam = v102 / "cam0_sensor.yaml"
-        axis = np.asarray(ROTATION_ERROR_AXIS) / np.linalg.norm(ROTATION_ERROR_AXIS)
-        rot5 = tuple(float(c) for c in math.radians(5.0) * axis)
+        rot5 = _rotation_5deg()
         out += [
             _euroc_case("euroc-v102", v102, cam),
             _euroc_case("euroc-v102-rotation-5deg", v102, cam, rotation_error=rot5),
@@ -154,10 +160,7 @@ def _layout(case: Case) -> Case:
     """``case`` (a real recording) with the held-out landmark layout."""
     folder, camera = case.inputs[0].parent, case.inputs[2]
     name = f"{case.name}-layout{HOLDOUT_LAYOUT['seed']}"
-    rot = (0.0, 0.0, 0.0)
-    if case.name.endswith("rotation-5deg"):
-        axis = np.asarray(ROTATION_ERROR_AXIS) / np.linalg.norm(ROTATION_ERROR_AXIS)
-        rot = tuple(float(c) for c in math.radians(5.0) * axis)  # type: ignore[assignment]
+    rot = _rotation_5deg() if case.name.endswith("rotation-5deg") else (0.0, 0.0, 0.0)
     out = _euroc_case(name, folder, camera, rotation_error=rot, **HOLDOUT_LAYOUT)
     return dataclasses.replace(out, holdout=True)
 

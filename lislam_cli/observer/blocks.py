@@ -106,6 +106,16 @@ class Block:
         order = np.lexsort((index, kinds, stamps))
         return Block(kinds[order], index[order], imu_stamps, gyro, accel, query_stamps, frames)
 
+    def stamps(self) -> NDArray[np.int64]:
+        """The stamp of every event, in event order."""
+        out = np.zeros(len(self.kinds), dtype=np.int64)
+        imu, query, frame = self.kinds == IMU, self.kinds == QUERY, self.kinds == FRAME
+        out[imu] = self.imu_stamps[self.index[imu]]
+        out[query] = self.query_stamps[self.index[query]]
+        f_stamps = np.array([f.stamp_ns for f in self.frames], dtype=np.int64)
+        out[frame] = f_stamps[self.index[frame]]
+        return out
+
 
 @dataclass(frozen=True, eq=False)
 class FrameResult:

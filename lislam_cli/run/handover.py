@@ -246,7 +246,7 @@ class HandoverBlockEstimator:
         (the first of the log, or of the first frame with verified landmarks:
         ``run.rewind``); the events before it are the observer's."""
         t = start.state.stamp_ns
-        at = np.flatnonzero((block.kinds == IMU) & (_event_stamps(block) == t))
+        at = np.flatnonzero((block.kinds == IMU) & (block.stamps() == t))
         if len(at) == 0:  # before the start: the observer's, without the test
             return self.observer.run(block)
         a = int(at[0])
@@ -397,17 +397,6 @@ def _initial(good: InekfStart | StarStart) -> InitialEstimate:
 
 def _triple(a: Array) -> tuple[float, float, float]:
     return float(a[0]), float(a[1]), float(a[2])
-
-
-def _event_stamps(block: Block) -> NDArray[np.int64]:
-    """The stamp of every event of ``block``."""
-    out = np.zeros(len(block.kinds), dtype=np.int64)
-    imu, query, frame = block.kinds == IMU, block.kinds == QUERY, block.kinds == FRAME
-    out[imu] = block.imu_stamps[block.index[imu]]
-    out[query] = block.query_stamps[block.index[query]]
-    f_stamps = np.array([f.stamp_ns for f in block.frames], dtype=np.int64)
-    out[frame] = f_stamps[block.index[frame]]
-    return out
 
 
 def _observer_map(est: BlockEstimator) -> tuple[IdArray, Array]:
