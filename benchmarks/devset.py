@@ -34,7 +34,8 @@ the estimate stayed finite. A run with the smoother's output (``/lislam/smoothed
 also scored on it, as the column ``LABEL+smoothed``; then a second table checks issue 16
 item 5's targets for each smoothed column against the ``--baseline`` column (``inekf``)
 of the same log and start: ATE below the baseline's, <= 2 cm, map <= 2.5 cm, tilt <= 1.2x
-the baseline's (and, reported, ATE <= 1/3 of the baseline's). Rows are sorted worst
+the baseline's (and, reported, ATE <= 1/3 of the baseline's), and a third issue 15
+item 5's for every other column, smoothed or not (``devtargets.py``). Rows are sorted worst
 first by the first estimator's ATE (a non-finite run first). Every number is measured in
 this run; ``DIR/devset.json`` holds them all (``--from-json`` prints its tables again;
 ``--rescore`` scores the outputs already in ``DIR/runs`` without running anything).
@@ -61,6 +62,16 @@ from numpy.typing import NDArray
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))  # devtargets, also when loaded by path (tests)
+
+from devtargets import (
+    SMOOTHED,
+    badness,
+    cell,
+    extra,
+    observer_targets_table,
+    targets_table,
+)
 
 from lislam_cli.config.runconfig import config_from_dict
 from lislam_cli.core import so3
@@ -80,15 +91,6 @@ from lislam_cli.sim.euroc import EurocScenario, EurocSimulation, load_euroc
 from lislam_cli.sim.write import default_log_name, write_simulation
 
 Simulation = DevSimulation | EurocSimulation
-
-#: The column suffix of a run's smoothed output (``LABEL+smoothed``).
-SMOOTHED = "+smoothed"
-
-#: Issue 16 item 5's targets for the smoothed output, against the baseline's column.
-ATE_MAX = 0.02  # [m]
-MAP_MAX = 0.025  # [m]
-TILT_RATIO = 1.2  # of the baseline's tilt
-ATE_RATIO = 1.0 / 3.0  # of the baseline's ATE, "where the data allow" (reported, not required)
 
 #: Sources whose change changes a written log (the cache key includes their bytes).
 SOURCES = ("lislam_cli/sim", "lislam_cli/logs", "lislam_cli/msgs", "lislam_cli/core")
@@ -361,23 +363,6 @@ def run_one(
     return score_one(out, case, after, time.perf_counter() - tic)
 
 
-def _cell(r: dict[str, Any]) -> str:
-    if r.get("missing"):
-        return "-"
-    if "error" in r:
-        return "**NaN**" if r["finite"] is False else "error"
-    return f"{r['tilt_deg']:.2f}° / {r['body_velocity']:.3f} / {r['ate_4dof']:.3f}"
-
-
-def _extra(r: dict[str, Any], key: str, scale: float) -> str:
-    value = r.get(key, math.nan)
-    return "-" if value is None or not math.isfinite(value) else f"{value * scale:.1f}"
-
-
-def _badness(r: dict[str, Any]) -> float:
-    return math.inf if "error" in r else float(r["ate_4dof"])
-
-
 def table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
     """One markdown table: a row per (log, start), worst first by the first estimator.
 
@@ -396,7 +381,7 @@ def table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
         return next((r for r in rows if (r["case"], r["start"], r["estimator"]) == key), missing)
 
     keys = sorted(
-        {(r["case"], r["start"]) for r in rows}, key=lambda k: -_badness(row(*k, estimators[0]))
+        {(r["case"], r["start"]) for r in rows}, key=lambda k: -badness(row(*k, estimators[0]))
     )
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for case, start in keys:
@@ -407,10 +392,10 @@ def table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
                 cells += ["-"] * 5
                 continue
             cells += [
-                _cell(r),
-                _extra(r, "map_error", 100.0),
-                _extra(r, "rest_drift", 100.0),
-                _extra(r, "map_movement", 100.0),
+                cell(r),
+                extra(r, "map_error", 100.0),
+                extra(r, "rest_drift", 100.0),
+                extra(r, "map_movement", 100.0),
                 "yes" if r.get("finite") else "**no**",
             ]
         out.append("| " + " | ".join(cells) + " |")
@@ -421,75 +406,6 @@ def table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
         verdict = "never NaN" if good == len(mine) else "NaN or failed"
         flags.append(f"{e} {verdict} ({good}/{len(mine)} runs finite)")
     return "\n".join([*out, "", "; ".join(flags) + "."])
-
-
-def targets(mine: dict[str, Any], base: dict[str, Any]) -> dict[str, bool | None]:
-    """Issue 16 item 5's targets of one smoothed run against the baseline's run of the same
-    log and start (``None``: cannot be judged, e.g. no map or a failed baseline)."""
-
-    def num(r: dict[str, Any], key: str) -> float:
-        value = r.get(key)
-        return float(value) if "error" not in r and value is not None else math.nan
-
-    ate, tilt, map_error = num(mine, "ate_4dof"), num(mine, "tilt_deg"), num(mine, "map_error")
-    b_ate, b_tilt = num(base, "ate_4dof"), num(base, "tilt_deg")
-
-    def check(value: float, bound: float) -> bool | None:
-        if not math.isfinite(bound):
-            return None
-        return math.isfinite(value) and value <= bound
-
-    if base.get("finite") is False:  # the baseline diverged: any finite estimate is better
-        b_ate = math.inf
-    return {
-        "ate_below_baseline": None if math.isnan(b_ate) else bool(ate < b_ate),
-        "ate_third": check(ate, ATE_RATIO * b_ate),
-        "ate_2cm": check(ate, ATE_MAX),
-        "map_2.5cm": None if not math.isfinite(map_error) else map_error <= MAP_MAX,
-        "tilt_1.2x": check(tilt, TILT_RATIO * b_tilt),
-    }
-
-
-def _mark(ok: bool | None) -> str:
-    return "-" if ok is None else ("yes" if ok else "**no**")
-
-
-def targets_table(rows: list[dict[str, Any]], baseline: str) -> str:
-    """Per (log, start, smoothed column): ATE / baseline ATE, tilt / baseline tilt, map, and
-    which targets are met (ATE below the baseline's, <= 2 cm, map <= 2.5 cm, tilt <= 1.2x;
-    and the 1/3 of the baseline's ATE "where the data allow"); worst ATE first. A failed
-    (NaN) baseline is beaten by any finite run; its ratios are "-"."""
-    index = {(r["case"], r["start"], r["estimator"]): r for r in rows}
-    lines = []
-    for (case, start, e), r in index.items():
-        if not e.endswith(SMOOTHED):
-            continue
-        base = index.get((case, start, baseline), {"error": "no run", "finite": None})
-        ok = targets(r, base)
-        met = [ok[k] for k in ("ate_below_baseline", "ate_2cm", "map_2.5cm", "tilt_1.2x")]
-        ratio = _badness(r) / _badness(base) if "error" not in base else math.nan
-        # required: none missed, and the absolute ATE bound met (a failed baseline: "-")
-        every = all(m is not False for m in met) and ok["ate_2cm"] is not False
-        every &= math.isfinite(_badness(r)) and _badness(r) <= ATE_MAX
-        lines.append((ratio, case, start, e, r, base, ok, every))
-    head = ["log", "start", "column", "ATE [m]", f"{baseline} ATE", "ratio", "tilt [deg]"]
-    head += [f"{baseline} tilt", "map [cm]", "ATE < base", "<= 2 cm", "map <= 2.5 cm"]
-    head += ["tilt <= 1.2x", "<= 1/3", "all required"]
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for ratio, case, start, e, r, base, ok, every in sorted(lines, key=lambda x: -_badness(x[4])):
-
-        def f(d: dict[str, Any], key: str, fmt: str) -> str:
-            return "NaN" if "error" in d else format(float(d[key]), fmt)
-
-        cells = [case, start, e, f(r, "ate_4dof", ".4f"), f(base, "ate_4dof", ".4f")]
-        cells += ["-" if math.isnan(ratio) else f"{ratio:.2f}"]
-        cells += [f(r, "tilt_deg", ".3f"), f(base, "tilt_deg", ".3f")]
-        cells += [_extra(r, "map_error", 100.0)]
-        cells += [_mark(ok[k]) for k in ("ate_below_baseline", "ate_2cm", "map_2.5cm")]
-        cells += [_mark(ok["tilt_1.2x"]), _mark(ok["ate_third"]), "yes" if every else "**no**"]
-        out.append("| " + " | ".join(cells) + " |")
-    met = sum(x[-1] for x in lines)
-    return "\n".join([*out, "", f"All required targets met on {met}/{len(lines)} runs."])
 
 
 def starts_table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
@@ -511,7 +427,7 @@ def starts_table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
         for e in estimators:
             r = mine.get(e)
             if r is not None:
-                cells += [_cell(r), _extra(r, "map_error", 100.0)]
+                cells += [cell(r), extra(r, "map_error", 100.0)]
                 continue
             base = mine.get(e.removesuffix(SMOOTHED), {})
             if e.endswith(SMOOTHED) and base.get("smoother_converged") is False:
@@ -536,6 +452,9 @@ def print_tables(rows: list[dict[str, Any]], estimators: list[str], baseline: st
         if baseline in estimators and any(e.endswith(SMOOTHED) for e in estimators):
             print(f"\nTargets (issue 16 item 5) against {baseline}:\n")
             print(targets_table(mine, baseline))
+        if baseline in estimators and len(estimators) > 1:
+            print(f"\nTargets (issue 15 item 5) against {baseline}:\n")
+            print(observer_targets_table(mine, baseline))
         drawn = starts_table(mine, estimators)
         if drawn:
             print(f"\nDrawn start attitudes:\n\n{drawn}")
@@ -608,7 +527,7 @@ def main() -> None:
                     r.update(drawn)
                     rows.append(r)
                     columns.setdefault(name, None)
-                    print(f"  {case.name:26s} {name:18s} {start:8s} {_cell(r)} "
+                    print(f"  {case.name:26s} {name:18s} {start:8s} {cell(r)} "
                           f"({r['seconds']:.0f} s)", file=sys.stderr, flush=True)  # fmt: skip
     print_tables(rows, list(columns), args.baseline)
     (args.out / "devset.json").write_text(json.dumps(rows, indent=1, sort_keys=True, default=str))

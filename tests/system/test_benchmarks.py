@@ -155,9 +155,14 @@ def _load_devset() -> Any:
     return module
 
 
+def _load_devtargets() -> Any:
+    _load_devset()  # imports devtargets from benchmarks/, which it puts on sys.path
+    return sys.modules["devtargets"]
+
+
 def test_devset_targets_against_the_baseline() -> None:
     """Issue 16 item 5's targets of a smoothed column against the baseline's, and the table."""
-    devset = _load_devset()
+    devset = _load_devtargets()
     base = {"ate_4dof": 0.03, "tilt_deg": 1.0, "map_error": 0.05}
     good = {"ate_4dof": 0.009, "tilt_deg": 1.1, "map_error": 0.02}
     assert devset.targets(good, base) == {
@@ -194,6 +199,50 @@ def test_devset_targets_against_the_baseline() -> None:
     assert lines[0].endswith("| **no** |")
     assert lines[1].endswith("| yes |")
     assert "All required targets met on 1/2 runs." in text
+
+
+def test_devset_observer_targets_against_the_baseline() -> None:
+    """Issue 15 item 5's targets of any column against the baseline's, case by case."""
+    dt = _load_devtargets()
+    base = {"finite": True, "ate_4dof": 0.02, "tilt_deg": 0.5, "body_velocity": 0.05}
+    good = {"finite": True, "ate_4dof": 0.029, "tilt_deg": 0.5, "body_velocity": 0.04}
+    ok = dt.observer_targets({**good, "rest_drift": 0.009}, base, "broad-05")
+    assert ok == {"finite": True, "ate_1.5x": True, "tilt": True, "velocity": True,
+                  "rest": True, "moved": None, "case": None}  # fmt: skip
+    assert dt.observer_targets({**good, "rest_drift": 0.011}, base, "long-rest")["rest"] is False
+    assert dt.observer_targets({**good, "ate_4dof": 0.031}, base, "x")["ate_1.5x"] is False
+    assert dt.observer_targets({**good, "tilt_deg": 0.51}, base, "x")["tilt"] is False
+    assert dt.observer_targets({**good, "map_movement": 0.021}, base, "x")["moved"] is False
+    assert dt.observer_targets({**good, "map_movement": 0.019}, base, "x")["moved"] is True
+    # the fast flight and the rotation error have absolute bounds of their own
+    assert dt.observer_targets({**good, "tilt_deg": 1.2}, base, "fast-flight")["case"] is False
+    assert dt.observer_targets(good, base, "fast-flight-b")["case"] is True
+    rotated = dt.observer_targets({**good, "ate_4dof": 0.2}, {**base, "ate_4dof": 1.0},
+                                  "euroc-v102-rotation-5deg")  # fmt: skip
+    assert rotated["ate_1.5x"] is True
+    assert rotated["case"] is False
+    # a baseline that diverged is beaten by any finite run
+    diverged = {"error": "no longer finite", "finite": False}
+    assert all(v is not False for v in dt.observer_targets(good, diverged, "car").values())
+    failed = dt.observer_targets(diverged, base, "car")
+    assert failed["finite"] is False
+    assert failed["ate_1.5x"] is False
+    assert failed["rest"] is False  # a failed run meets nothing
+    rows = [
+        {**r, "case": c, "start": "identity", "estimator": e}
+        for c, e, r in (
+            ("a", "inekf", base),
+            ("a", "default", good),
+            ("b", "inekf", base),
+            ("b", "default", {**good, "ate_4dof": 0.06}),
+        )
+    ]
+    text = dt.observer_targets_table(rows, "inekf")
+    lines = [line for line in text.splitlines() if line.startswith(("| a", "| b"))]
+    assert [line.split(" | ")[0] for line in lines] == ["| b", "| a"]  # worst ratio first
+    assert lines[0].endswith("| **no** |")
+    assert lines[1].endswith("| yes |")
+    assert "Every target met: default 1/2 runs." in text
 
 
 def test_devset_draws_start_attitudes() -> None:
