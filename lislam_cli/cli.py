@@ -53,6 +53,7 @@ from lislam_cli.sim.devset import HOLDOUT_CASES, dev_case, simulate_dev
 from lislam_cli.sim.euroc import EurocScenario, load_euroc
 from lislam_cli.sim.scenarios import Figure8Scenario, PaperScenario, figure8_from_mapping, simulate
 from lislam_cli.sim.write import SIM_DETECTIONS, default_log_name, write_simulation
+from lislam_cli.smoother.solve import available as smoother_available
 from lislam_cli.version import __version__
 
 __all__ = ["EXIT_CODES", "app", "main"]
@@ -62,6 +63,12 @@ EXIT_USAGE = 2
 EXIT_LOG = 3
 EXIT_OUTPUT = 4
 EXIT_PARTIAL = 5
+#: ``lislam run``'s note when the default smoother is off because gtsam is missing.
+NO_SMOOTHER = (
+    "note: the smoother is not installed (pip install '.[smooth]': gtsam), so only the "
+    "observer's estimate is written; on every log of the development set the smoother's "
+    "position is 3x or more as accurate (docs/robustness.md)"
+)
 EXIT_SOME_FAILED = 6
 EXIT_INTERNAL = 70
 EXIT_INTERRUPTED = 130
@@ -340,6 +347,8 @@ def run(
                 log, output, cfg, force=force, progress=run_bar, prepass_progress=prepass_bar
             )
     _summary(result)
+    if cfg.smoother.enabled is None and not smoother_available():
+        typer.echo(NO_SMOOTHER, err=True)
     if result.partial is not None:
         typer.echo(f"lislam: partial result: {result.output_path} is marked partial", err=True)
         raise typer.Exit(EXIT_PARTIAL)

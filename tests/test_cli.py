@@ -11,7 +11,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from lislam_cli.cli import EXIT_CODES, app
+from lislam_cli.cli import EXIT_CODES, NO_SMOOTHER, app
 from lislam_cli.config.runconfig import RunConfig, config_from_dict, load_config
 from lislam_cli.core.events import ImuSample
 from lislam_cli.errors import ConfigError
@@ -68,6 +68,22 @@ def test_run_writes_default_output_beside_input(short_log: Path, tmp_path: Path)
     assert (tmp_path / "in.lislam.mcap").is_file()
     assert "RMS errors" in res.output
     assert _sha(log) == before
+
+
+def test_run_says_when_the_smoother_is_missing(
+    short_log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Without gtsam the default run writes the observer's estimate and says what is missing;
+    ``--no-smooth`` asked for that, so it says nothing."""
+    monkeypatch.setattr("lislam_cli.cli.smoother_available", lambda: False)
+    monkeypatch.setattr("lislam_cli.run.pipeline.smoother_available", lambda: False)
+    res = runner.invoke(app, ["run", str(short_log), "-o", str(tmp_path / "a.mcap")])
+    assert res.exit_code == 0, res.output
+    assert NO_SMOOTHER in res.output
+    assert "smoother:" not in res.output.replace(NO_SMOOTHER, "")
+    res = runner.invoke(app, ["run", str(short_log), "-o", str(tmp_path / "b.mcap"), "--no-smooth"])
+    assert res.exit_code == 0, res.output
+    assert NO_SMOOTHER not in res.output
 
 
 def test_run_refuses_to_overwrite(short_log: Path, tmp_path: Path) -> None:
