@@ -181,6 +181,12 @@ class RunConfig:
                 "imu": dict(vars(self.inekf.imu)),
                 "landmark": self.inekf.landmark,
                 "initial_std": dict(vars(self.inekf.initial_std)),
+                # only when estimated: the other runs' metadata stays as it was
+                **(
+                    {"extrinsic_rotation": self.inekf.extrinsic_rotation}
+                    if self.inekf.estimates_extrinsic
+                    else {}
+                ),
             },
             # only where it is used: the other estimators' metadata stays as it was
             **(
@@ -349,7 +355,7 @@ def _prepass(data: Mapping[str, Any]) -> PrepassSettings:
 
 def _inekf(data: Mapping[str, Any], gravity: Gravity) -> InekfSettings:
     """The baseline's noise model; its gravity is the observer's (``observer.gravity``)."""
-    check_keys("inekf", data, {"imu", "landmark", "initial_std"})
+    check_keys("inekf", data, {"imu", "landmark", "initial_std", "extrinsic_rotation"})
 
     def numbers(section: str, cls: type[ImuNoise] | type[InitialStd]) -> dict[str, float]:
         raw = mapping(f"inekf.{section}", data.get(section, {}))
@@ -364,6 +370,10 @@ def _inekf(data: Mapping[str, Any], gravity: Gravity) -> InekfSettings:
             ImuNoise(**numbers("imu", ImuNoise)),
             number("inekf.landmark", data.get("landmark", default.landmark)),
             InitialStd(**numbers("initial_std", InitialStd)),
+            number(
+                "inekf.extrinsic_rotation",
+                data.get("extrinsic_rotation", default.extrinsic_rotation),
+            ),
         )
     except ConfigError as err:
         raise ConfigError(f"config key {err}") from err

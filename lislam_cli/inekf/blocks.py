@@ -301,13 +301,15 @@ class _Compiled:
         self.noise = compiled.pack_noise(settings)
         self.g = settings.gravity.vector
         start = reference.initial_state(0, settings)
+        self.base = start.base  # the first landmark row: 15, or 18 with the rotation
+        self.C = np.eye(3)  # the camera-IMU rotation estimate (used when base is 18)
         self.R = np.array(initial.R, dtype=np.float64)
         self.v = np.array(initial.velocity, dtype=np.float64)
         self.x = np.array(initial.position, dtype=np.float64)
         self.b = np.array([*initial.gyro_bias, *initial.accel_bias], dtype=np.float64)
         self.p = np.zeros((16, 3))
-        self.P = np.zeros((reference.ROBOT + 48, reference.ROBOT + 48))
-        self.P[: reference.ROBOT, : reference.ROBOT] = start.P
+        self.P = np.zeros((self.base + 48, self.base + 48))
+        self.P[: self.base, : self.base] = start.P
         self.acc = np.eye(reference.ROBOT)
         self.inp = np.zeros(6)
         # stamp, last frame stamp, started, have input, landmarks
@@ -327,23 +329,29 @@ class _Compiled:
         if not self.started:
             raise ObserverError("the filter has not received an IMU sample yet")
         n = len(self.ids)
-        dim = reference.ROBOT + 3 * n
+        dim = self.base + 3 * n
         return reference.InekfState(
             int(self.clock[0]), self.R.copy(), self.v.copy(), self.x.copy(), self.b[:3].copy(),
             self.b[3:].copy(), np.array(self.ids, dtype=np.int64), self.p[:n].copy(),
-            self.P[:dim, :dim].copy(),
+            self.P[:dim, :dim].copy(), None if self.base == reference.ROBOT else self.C.copy(),
         )  # fmt: skip
 
     def resume(self, start: InekfStart) -> None:
         s = start.state
+        if s.base != self.base:
+            raise ObserverError(
+                "the start's camera-IMU rotation does not match inekf.extrinsic_rotation"
+            )
         n = len(s.ids)
+        if s.C is not None:
+            self.C[:] = s.C
         self.ids = [int(i) for i in s.ids.tolist()]
         self.rows = {i: j for j, i in enumerate(self.ids)}
         self._grow(n)
         self.R[:], self.v[:], self.x[:] = s.R, s.v, s.x
         self.b[:] = np.concatenate([s.b_g, s.b_a])
         self.p[:n] = s.p
-        dim = reference.ROBOT + 3 * n
+        dim = self.base + 3 * n
         self.P[:] = 0.0
         self.P[:dim, :dim] = s.P
         self.acc[:] = np.eye(reference.ROBOT)
@@ -360,7 +368,7 @@ class _Compiled:
         size = max(n, 2 * len(self.p))
         p = np.zeros((size, 3))
         p[: len(self.p)] = self.p
-        dim = reference.ROBOT + 3 * size
+        dim = self.base + 3 * size
         P = np.zeros((dim, dim))
         old = self.P.shape[0]
         P[:old, :old] = self.P
@@ -391,7 +399,7 @@ class _Compiled:
             block.query_stamps, f_stamps, applied, offsets, det_rows, det_new, det_y,
             det.cov, det.has_cov, n_after, snap_off,
             self.R, self.v, self.x, self.b, self.p, self.P, self.acc, self.inp, self.clock,
-            self.noise, self.g,
+            self.noise, self.g, self.base, self.C,
             out.imu_R, out.imu_v, out.imu_x, out.query_R, out.query_v, out.query_x,
             out.query_valid, out.query_frame, z, h, state_stamp, snap, fail, out.imu_P,
             out.imu_bg, frame_b,

@@ -11,8 +11,11 @@ on the landmark): ``H P`` and ``P H^T`` cost ``O(m dim)``, the Joseph form
 Cholesky.
 
 State arrays: ``R`` (3, 3), ``v``, ``x`` (3), ``b`` (6: ``b_g``, ``b_a``), ``p`` (cap, 3),
-``P`` (15 + 3 cap, 15 + 3 cap) of which ``[:15 + 3n, :15 + 3n]`` is used, ``acc`` (15, 15).
-``noise`` is :func:`pack_noise`.
+``P`` (base + 3 cap, base + 3 cap) of which ``[:base + 3n, :base + 3n]`` is used, ``acc``
+(15, 15), ``C`` (3, 3) the camera-IMU rotation estimate. ``base`` is the first landmark
+row: 15, or 18 when the rotation is estimated (its error ``dc`` in rows 15:18, constant
+in propagation like a landmark; :mod:`.filter`'s docstring); with 15 ``C`` is unused and
+the arithmetic is that of the filter without it. ``noise`` is :func:`pack_noise`.
 """
 
 from __future__ import annotations
@@ -228,16 +231,35 @@ def _cholesky_solve(S: Array, B: Array) -> bool:
 
 
 @jit
-def _h_rows(M: Array, rows: Ints, p: Array, dim: int, out: Array) -> None:
+def _h_rows(M: Array, rows: Ints, p: Array, dim: int, out: Array, base: int, W: Array) -> None:
     """``out = H M`` (3m x dim) for a ``dim``-row ``M``: block ``j`` is
-    ``p^_i x M[0:3] - M[6:9] + M[L_i]``."""
+    ``p^_i x M[0:3] - M[6:9] + M[L_i]`` (``+ W[j] M[15:18]`` when ``base > 15``, ``W[j] =
+    (p^_i - x^) x R^``)."""
     for j in range(rows.shape[0]):
-        li = ROBOT + 3 * rows[j]
+        li = base + 3 * rows[j]
         blk = out[3 * j : 3 * j + 3]
         for a in range(3):
             for c in range(dim):
                 blk[a, c] = M[li + a, c] - M[6 + a, c]
         _hat_mul_left(p[rows[j]], M, dim, blk, 1.0)
+        if base > ROBOT:
+            w = W[j]
+            for a in range(3):
+                for c in range(dim):
+                    blk[a, c] += (
+                        w[a, 0] * M[ROBOT, c] + w[a, 1] * M[ROBOT + 1, c]
+                        + w[a, 2] * M[ROBOT + 2, c]
+                    )  # fmt: skip
+
+
+@jit
+def _lever(d: Array, R: Array, out: Array) -> None:
+    """``out = d x R`` (3x3): the columns ``d x R[:, c]``."""
+    for c in range(3):
+        r0, r1, r2 = R[0, c], R[1, c], R[2, c]
+        out[0, c] = d[1] * r2 - d[2] * r1
+        out[1, c] = d[2] * r0 - d[0] * r2
+        out[2, c] = d[0] * r1 - d[1] * r0
 
 
 @jit
@@ -288,23 +310,31 @@ def landmark_step(
 @jit
 def _update(
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, n: int, rows: Ints, y: Array,
-    sigma2: float, cov: Array, full: Bools, z: Array,
+    sigma2: float, cov: Array, full: Bools, z: Array, base: int, C: Array,
 ) -> bool:  # fmt: skip
     """The stacked update of ``filter._update``; ``z`` (3m) receives the innovation.
-    Detection ``j`` has noise ``R cov[j] R^T`` where ``full[j]``, else ``sigma2 I``."""
+    Detection ``j`` has noise ``R cov[j] R^T`` where ``full[j]``, else ``sigma2 I`` (``y``
+    and ``cov`` already rotated by ``C`` when ``base > 15``; ``C`` is then retracted too)."""
     m = rows.shape[0]
-    dim = ROBOT + 3 * n
+    dim = base + 3 * n
     q = 3 * m
+    W = np.zeros((m, 3, 3))  # (p^_i - x^) x R^: the rows of H on dc
+    if base > ROBOT:
+        d = np.empty(3)
+        for j in range(m):
+            for a in range(3):
+                d[a] = p[rows[j], a] - x[a]
+            _lever(d, R, W[j])
     for j in range(m):
         i = rows[j]
         for a in range(3):
             Ry = R[a, 0] * y[j, 0] + R[a, 1] * y[j, 1] + R[a, 2] * y[j, 2]
             z[3 * j + a] = Ry - (p[i, a] - x[a])
     HP = np.empty((q, dim))
-    _h_rows(P, rows, p, dim, HP)
+    _h_rows(P, rows, p, dim, HP, base, W)
     HPt = np.ascontiguousarray(HP[:, :].T)  # P H^T (dim x q): P symmetric
     S = np.empty((q, q))
-    _h_rows(HPt, rows, p, q, S)  # H (P H^T)
+    _h_rows(HPt, rows, p, q, S, base, W)  # H (P H^T)
     N = np.zeros((m, 3, 3))  # the world-frame noise blocks of the full detections
     for j in range(m):
         if full[j]:
@@ -333,7 +363,7 @@ def _update(
                     A[a, bb] -= k * HP[c, bb]
     AHt = np.empty((q, dim))  # (A H^T)^T = H A^T
     At = np.ascontiguousarray(A.T)
-    _h_rows(At, rows, p, dim, AHt)
+    _h_rows(At, rows, p, dim, AHt, base, W)
     for c in range(q):
         j = c // 3
         if full[j]:
@@ -356,19 +386,23 @@ def _update(
     Q, J, Rn = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     rotation_step(delta[0], delta[1], delta[2], 1.0, R, Q, J, Rn)
     retract_robot(delta, Q, J, Rn, R, v, x, b)
+    if base > ROBOT:  # C^ <- exp(delta_c) C^
+        Qc, Jc, Cn = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+        rotation_step(delta[ROBOT], delta[ROBOT + 1], delta[ROBOT + 2], 1.0, C, Qc, Jc, Cn)
+        C[:, :] = Cn
     D = np.empty((n, 3))  # p^ - p^+
     dxi = np.empty(3)
     for i in range(n):
-        o = ROBOT + 3 * i
+        o = base + 3 * i
         landmark_step(p[i], delta[o : o + 3], delta, Q, J, dxi, D[i])
         for a in range(3):
             p[i, a] -= D[i, a]
     # change of basis M P M^T, M: landmark rows += (p^ - p^+) x (attitude rows)
     for i in range(n):
-        o = ROBOT + 3 * i
+        o = base + 3 * i
         _hat_mul_left(D[i], P[0:3], dim, P[o : o + 3], 1.0)
     for i in range(n):
-        o = ROBOT + 3 * i
+        o = base + 3 * i
         for r in range(dim):
             c0, c1, c2 = P[r, 0], P[r, 1], P[r, 2]
             d = D[i]
@@ -386,29 +420,51 @@ def _update(
 @jit
 def _augment(
     R: Array, x: Array, p: Array, P: Array, n: int, y: Array, sigma2: float, cov: Array,
-    full: bool,
+    full: bool, base: int,
 ) -> None:  # fmt: skip
     """``filter._augment`` of one landmark measured at ``y`` as row ``n`` of ``p`` (noise
-    ``R cov R^T`` when ``full``, else ``sigma2 I``)."""
-    dim = ROBOT + 3 * n
+    ``R cov R^T`` when ``full``, else ``sigma2 I``; ``y``, ``cov`` already rotated by ``C``
+    and ``F`` with ``-(p^ - x^) x R^`` on ``dc`` when ``base > 15``)."""
+    dim = base + 3 * n
     for a in range(3):
         p[n, a] = x[a] + R[a, 0] * y[0] + R[a, 1] * y[1] + R[a, 2] * y[2]
     q = p[n]
-    FP = np.empty((3, dim))  # -q x P[0:3] + P[6:9]
+    ext = base > ROBOT
+    Fc = np.zeros((3, 3))  # -(p^ - x^) x R^
+    if ext:
+        d = np.empty(3)
+        for a in range(3):
+            d[a] = x[a] - q[a]
+        _lever(d, R, Fc)
+    FP = np.empty((3, dim))  # -q x P[0:3] + P[6:9] (+ Fc P[15:18])
     for a in range(3):
         for c in range(dim):
             FP[a, c] = P[6 + a, c]
     _hat_mul_left(q, P[0:3], dim, FP, -1.0)
+    if ext:
+        for a in range(3):
+            for c in range(dim):
+                FP[a, c] += (
+                    Fc[a, 0] * P[ROBOT, c] + Fc[a, 1] * P[ROBOT + 1, c] + Fc[a, 2] * P[ROBOT + 2, c]
+                )
     for a in range(3):
         for c in range(dim):
             P[dim + a, c] = FP[a, c]
             P[c, dim + a] = FP[a, c]
-    FPt = np.ascontiguousarray(FP[:, 0:9].T)  # (9, 3): columns 0:9 of F P, transposed
+    cols = base if ext else 9
+    FPt = np.ascontiguousarray(FP[:, 0:cols].T)  # (cols, 3): F P's first columns, transposed
     blk = np.empty((3, 3))
     for a in range(3):
         for c in range(3):
             blk[a, c] = FPt[6 + a, c]
     _hat_mul_left(q, FPt[0:3], 3, blk, -1.0)  # F (F P)^T
+    if ext:
+        for a in range(3):
+            for c in range(3):
+                blk[a, c] += (
+                    Fc[a, 0] * FPt[ROBOT, c] + Fc[a, 1] * FPt[ROBOT + 1, c]
+                    + Fc[a, 2] * FPt[ROBOT + 2, c]
+                )  # fmt: skip
     if full:
         N = np.empty((3, 3))
         _world_noise(R, cov, N)
@@ -422,17 +478,29 @@ def _augment(
 
 
 @jit
+def _rotate_detection(C: Array, y: Array, cov: Array, y_out: Array, cov_out: Array) -> None:
+    """``C y`` and ``C cov C^T``: a detection moved by the camera-IMU rotation estimate."""
+    for a in range(3):
+        y_out[a] = C[a, 0] * y[0] + C[a, 1] * y[1] + C[a, 2] * y[2]
+    _world_noise(C, cov, cov_out)
+
+
+@jit
 def correct_frame(
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, acc: Array, n: int,
     rows: Ints, y: Array, new: Bools, cov: Array, full: Bools, noise: Array, z_out: Array,
+    base: int, C: Array,
 ) -> int:  # fmt: skip
     """One frame: ``rows[j]`` the row of ``p`` measured at ``y[j]`` (covariance ``cov[j]``
     where ``full[j]``, else the constant noise), ``new[j]`` the
     landmarks first seen (rows ``n, n+1, ..`` in order; ``p`` and ``P`` have room).
-    ``z_out`` (m, 3) receives the innovations (zero for new ones). Returns the number
-    of landmarks after the frame, or -1 when ``S`` is not positive definite."""
+    ``z_out`` (m, 3) receives the innovations (zero for new ones). With ``base > 15`` the
+    detections are rotated by ``C`` (the known ones before the update, the new ones by
+    the updated ``C``). Returns the number of landmarks after the frame, or -1 when ``S``
+    is not positive definite."""
     m = rows.shape[0]
-    flush(P, acc, ROBOT + 3 * n)
+    ext = base > ROBOT
+    flush(P, acc, base + 3 * n)
     known = 0
     for j in range(m):
         if not new[j]:
@@ -447,21 +515,29 @@ def correct_frame(
         for j in range(m):
             if not new[j]:
                 k_rows[c] = rows[j]
-                k_y[c] = y[j]
-                k_cov[c] = cov[j]
+                if ext:
+                    _rotate_detection(C, y[j], cov[j], k_y[c], k_cov[c])
+                else:
+                    k_y[c] = y[j]
+                    k_cov[c] = cov[j]
                 k_full[c] = full[j]
                 c += 1
         z = np.empty(3 * known)
-        if not _update(R, v, x, b, p, P, n, k_rows, k_y, noise[4], k_cov, k_full, z):
+        if not _update(R, v, x, b, p, P, n, k_rows, k_y, noise[4], k_cov, k_full, z, base, C):
             return -1
         c = 0
         for j in range(m):
             if not new[j]:
                 z_out[j, 0], z_out[j, 1], z_out[j, 2] = z[3 * c], z[3 * c + 1], z[3 * c + 2]
                 c += 1
+    y_new, cov_new = np.empty(3), np.empty((3, 3))
     for j in range(m):
         if new[j]:
-            _augment(R, x, p, P, n, y[j], noise[4], cov[j], full[j])
+            if ext:
+                _rotate_detection(C, y[j], cov[j], y_new, cov_new)
+                _augment(R, x, p, P, n, y_new, noise[4], cov_new, full[j], base)
+            else:
+                _augment(R, x, p, P, n, y[j], noise[4], cov[j], full[j], base)
             n += 1
     return n
 
@@ -476,14 +552,15 @@ def block_loop(
     det_new: Bools, det_y: Array, det_cov: Array, det_full: Bools, n_after: Ints,
     snap_off: Ints,
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, acc: Array, inp: Array,
-    clock: Ints, noise: Array, g: Array,
+    clock: Ints, noise: Array, g: Array, base: int, C: Array,
     imu_R: Array, imu_v: Array, imu_x: Array, query_R: Array, query_v: Array, query_x: Array,
     query_valid: Bools, query_frame: Ints, z_out: Array, h_out: Array, state_stamp: Ints,
     snap: Array, fail: Ints, imu_P: Array, imu_bg: Array, frame_b: Array,
 ) -> int:  # fmt: skip
     """A block of events (``observer.blocks.Block`` order) through the filter, state in place.
 
-    ``clock``: stamp, last frame stamp, started, have input, landmarks. An IMU sample
+    ``clock``: stamp, last frame stamp, started, have input, landmarks; ``base``, ``C``:
+    the first landmark row and the camera-IMU rotation (module docstring). An IMU sample
     propagates with the held input to its stamp and becomes the held input; a query
     propagates a copy of the mean; an applied frame propagates, then
     :func:`correct_frame`. ``imu_P`` (k, 15, 15) and ``imu_bg`` (k, 3) receive the robot
@@ -542,7 +619,7 @@ def block_loop(
             lo, hi = offsets[j], offsets[j + 1]
             n = correct_frame(R, v, x, b, p, P, acc, clock[4], det_rows[lo:hi], det_y[lo:hi],
                               det_new[lo:hi], det_cov[lo:hi], det_full[lo:hi], noise,
-                              z_out[lo:hi])  # fmt: skip
+                              z_out[lo:hi], base, C)  # fmt: skip
             if n < 0:
                 fail[0] = e
                 return 2
@@ -560,7 +637,7 @@ def block_loop(
             if not ok:
                 fail[0] = e
                 return 2
-    flush(P, acc, ROBOT + 3 * clock[4])
+    flush(P, acc, base + 3 * clock[4])
     return 0
 
 
@@ -584,8 +661,8 @@ if HAVE_NUMBA:  # pragma: no cover - depends on the environment
     refresh(
         (
             _hat_mul_left, _bias_input, _transition, _add_process_noise, propagate_step, flush,
-            _cholesky_solve, _h_rows, _world_noise, _update, _augment, correct_frame, _finite,
-            block_loop,
+            _cholesky_solve, _h_rows, _lever, _world_noise, _update, _augment,
+            _rotate_detection, correct_frame, _finite, block_loop,
         ),
         SOURCES,
     )  # fmt: skip

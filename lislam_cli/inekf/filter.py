@@ -29,8 +29,21 @@ the basis of the new landmark estimates. Landmarks seen for the first time are t
 added at ``p^ = x^ + R^ y`` with ``e_new = xi_x - p^ x xi_R - R^ n`` (their covariance and
 cross terms from it).
 
+The camera-IMU rotation (opt-in, ``InekfSettings.extrinsic_rotation`` > 0). A detection
+arrives in the IMU frame through the configured extrinsic; a constant correction ``C``
+remains: ``y = C^T R^T (p - x) + n`` (the smoother's model ``X^-1 L = C y``). Its error is
+``C = exp(dc) C^`` (about the IMU axes, as the smoother reports it), constant in
+propagation (identity transition, no noise: a fixed mount). With ``C^`` the innovation is
+``z = R^ C^ y - (p^ - x^)`` and, to first order, ``H_i e = p^_i x xi_R - xi_x + e_i +
+(p^_i - x^) x R^ dc`` (from ``C^ C^T = exp(-dc)``: ``R^ (I - dc x) R^T (p - x)``); its
+noise is ``R^ C^ N C^T R^T``. The update retracts ``C^ <- exp(K_c z) C^``; a new landmark
+is placed at ``p^ = x^ + R^ C^ y`` with ``e_new = xi_x - p^ x xi_R - (p^ - x^) x R^ dc -
+R^ C^ n``. ``dc`` is a state like a landmark (constant, no noise), so propagation is
+unchanged.
+
 Row layout of ``P``: ``xi_R`` 0:3, ``xi_v`` 3:6, ``xi_x`` 6:9, ``zeta_g`` 9:12,
-``zeta_a`` 12:15, landmark ``j`` 15+3j : 18+3j.
+``zeta_a`` 12:15; with the rotation estimated ``dc`` 15:18; then landmark ``j`` at
+``base + 3j`` (``base`` = 15, or 18 with ``dc``: :attr:`InekfState.base`).
 """
 
 from __future__ import annotations
@@ -48,6 +61,7 @@ from lislam_cli.observer.gains import ROS_GRAVITY, Gravity
 from lislam_cli.observer.reference import held_flow, require_unique_ids
 
 __all__ = [
+    "EXTRINSIC",
     "ROBOT",
     "HandoverSettings",
     "ImuNoise",
@@ -68,6 +82,7 @@ Array = NDArray[np.float64]
 IdArray = NDArray[np.int64]
 
 ROBOT = 15  # rows of the robot block: attitude, velocity, position, gyro and accel bias
+EXTRINSIC = 3  # rows of the camera-IMU rotation's error dc (ROBOT:ROBOT + 3) when estimated
 
 
 def _positive(owner: str, values: dict[str, float]) -> None:
@@ -142,9 +157,19 @@ class InekfSettings:
     imu: ImuNoise = field(default_factory=ImuNoise)
     landmark: float = 0.01  # [m] landmark measurement noise, standard deviation per axis
     initial_std: InitialStd = field(default_factory=InitialStd)
+    #: [rad] prior standard deviation of the camera-IMU rotation correction; 0: not estimated
+    extrinsic_rotation: float = 0.0
 
     def __post_init__(self) -> None:
         _positive("inekf", {"landmark": self.landmark})
+        e = self.extrinsic_rotation
+        if isinstance(e, bool) or not (math.isfinite(e) and e >= 0.0):
+            raise ConfigError(f"inekf.extrinsic_rotation must be a finite number >= 0, got {e!r}")
+
+    @property
+    def estimates_extrinsic(self) -> bool:
+        """Whether the camera-IMU rotation is a state (``extrinsic_rotation`` > 0)."""
+        return self.extrinsic_rotation > 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,7 +177,8 @@ class InekfState:
     """The estimate ``(X^, b^)`` and the covariance ``P`` of ``e`` (module docstring).
 
     ``ids[j]`` is the landmark of row ``j`` of ``p`` (``(n, 3)``, world frame), in the
-    order of discovery; ``P`` is ``(15 + 3n, 15 + 3n)``.
+    order of discovery; ``P`` is ``(base + 3n, base + 3n)``. ``C`` is the camera-IMU
+    rotation estimate ``C^`` when it is estimated (``P`` rows 15:18), else None.
     """
 
     stamp_ns: int
@@ -164,6 +190,12 @@ class InekfState:
     ids: IdArray
     p: Array
     P: Array
+    C: Array | None = None
+
+    @property
+    def base(self) -> int:
+        """The row of ``P`` where the landmarks start (15, or 18 with ``C``)."""
+        return ROBOT if self.C is None else ROBOT + EXTRINSIC
 
     def landmark_index(self) -> dict[int, int]:
         """Map from landmark id to its row in ``p``."""
@@ -190,9 +222,14 @@ def initial_state(
     b_g: Array | None = None,
     b_a: Array | None = None,
 ) -> InekfState:
-    """The estimate without landmarks and ``P = diag(initial_std^2)``."""
+    """The estimate without landmarks and ``P = diag(initial_std^2)`` (and
+    ``extrinsic_rotation^2`` on ``dc``, ``C^ = I``, when it is estimated)."""
     s = settings.initial_std
     std = np.repeat([s.attitude, s.velocity, s.position, s.gyro_bias, s.accel_bias], 3)
+    C = None
+    if settings.estimates_extrinsic:
+        std = np.concatenate([std, np.full(EXTRINSIC, settings.extrinsic_rotation)])
+        C = np.eye(3)
 
     def vec(a: Array | None) -> Array:
         return np.zeros(3) if a is None else np.array(a, dtype=np.float64).reshape(3)
@@ -207,6 +244,7 @@ def initial_state(
         ids=np.zeros(0, dtype=np.int64),
         p=np.zeros((0, 3)),
         P=np.diag(std * std),
+        C=C,
     )
 
 
@@ -318,8 +356,9 @@ def _symmetric(M: Array) -> Array:
 
 
 def _observation(state: InekfState, rows: list[int], y: Array) -> tuple[Array, Array]:
-    """Stacked innovation ``z`` (3m) and ``H`` (3m x dim) of the known landmarks."""
-    m, dim = len(rows), state.P.shape[0]
+    """Stacked innovation ``z`` (3m) and ``H`` (3m x dim) of the known landmarks (``y``
+    already rotated by ``C^`` when it is estimated)."""
+    m, dim, base = len(rows), state.P.shape[0], state.base
     z = np.empty(3 * m)
     H = np.zeros((3 * m, dim))
     for j, i in enumerate(rows):
@@ -327,7 +366,9 @@ def _observation(state: InekfState, rows: list[int], y: Array) -> tuple[Array, A
         z[s] = state.R @ y[j] - (state.p[i] - state.x)
         H[s, 0:3] = so3.hat(state.p[i])
         H[s, 6:9] = -np.eye(3)
-        H[s, ROBOT + 3 * i : ROBOT + 3 * i + 3] = np.eye(3)
+        H[s, base + 3 * i : base + 3 * i + 3] = np.eye(3)
+        if state.C is not None:
+            H[s, ROBOT : ROBOT + EXTRINSIC] = so3.hat(state.p[i] - state.x) @ state.R
     return z, H
 
 
@@ -362,15 +403,16 @@ def _update(
     # retraction X^ <- exp(delta_xi) X^, with delta_xi_p = delta_e + p^ x delta_R
     dR = delta[0:3]
     Q, J = so3.exp(dR), so3.gamma1(dR)
-    n = len(state.ids)
-    de = delta[ROBOT:].reshape(n, 3)
+    n, base = len(state.ids), state.base
+    de = delta[base:].reshape(n, 3)
     dxi = de + np.cross(state.p, dR)  # p^_i x delta_R
     p_new = state.p @ Q.T + dxi @ J.T
     # e_i = p_i - p^_i changes with p^_i: e_new = e + (p^ - p^+) x xi_R
     M = np.eye(P.shape[0])
     for i in range(n):
-        M[ROBOT + 3 * i : ROBOT + 3 * i + 3, 0:3] = so3.hat(state.p[i] - p_new[i])
+        M[base + 3 * i : base + 3 * i + 3, 0:3] = so3.hat(state.p[i] - p_new[i])
     P_new = M @ P_new @ M.T
+    C = None if state.C is None else so3.exp(delta[ROBOT : ROBOT + EXTRINSIC]) @ state.C
     return replace(
         state,
         R=Q @ state.R,
@@ -380,6 +422,7 @@ def _update(
         b_a=state.b_a + delta[12:15],
         p=p_new,
         P=_symmetric(P_new),
+        C=C,
     )
 
 
@@ -387,8 +430,9 @@ def _augment(
     state: InekfState, ids: IdArray, y: Array, sigma: float, cov: Array | None = None
 ) -> InekfState:
     """Add landmarks at ``p^ = x^ + R^ y``: ``e_new = F e - R^ n`` with
-    ``F = [-p^ x, 0, I, 0, 0, 0..]``, so ``P_new,: = F P`` and ``P_new,new = F P F^T +
-    sigma^2 I`` (``+ R^ C_j R^^T`` per landmark with covariances)."""
+    ``F = [-p^ x, 0, I, 0, 0, 0..]`` (and ``-(p^ - x^) x R^`` on ``dc``; ``y`` already
+    rotated by ``C^``), so ``P_new,: = F P`` and ``P_new,new = F P F^T + sigma^2 I``
+    (``+ R^ C_j R^^T`` per landmark with covariances)."""
     P = state.P
     dim, k = P.shape[0], len(ids)
     p_new = state.x + y @ state.R.T
@@ -396,6 +440,8 @@ def _augment(
     for j in range(k):
         F[3 * j : 3 * j + 3, 0:3] = -so3.hat(p_new[j])
         F[3 * j : 3 * j + 3, 6:9] = np.eye(3)
+        if state.C is not None:
+            F[3 * j : 3 * j + 3, ROBOT : ROBOT + EXTRINSIC] = -so3.hat(p_new[j] - state.x) @ state.R
     FP = F @ P
     out = np.zeros((dim + 3 * k, dim + 3 * k))
     out[:dim, :dim] = P
@@ -413,6 +459,13 @@ def _augment(
     )
 
 
+def _rotated(C: Array | None, y: Array, cov: Array | None) -> tuple[Array, Array | None]:
+    """``C^ y`` and ``C^ cov C^T`` (unchanged when the rotation is not estimated)."""
+    if C is None:
+        return y, cov
+    return y @ C.T, None if cov is None else np.einsum("ab,jbc,dc->jad", C, cov, C)
+
+
 def correct(
     state: InekfState,
     ids: IdArray,
@@ -422,7 +475,8 @@ def correct(
 ) -> tuple[InekfState, InekfCorrection]:
     """One landmark frame (``positions[j]`` of ``ids[j]`` in the body frame, with
     body-frame ``covariances`` (m, 3, 3) or the constant ``settings.landmark``): the
-    stacked update with the known landmarks, then the new ones added."""
+    stacked update with the known landmarks, then the new ones added (each with the
+    camera-IMU rotation ``C^`` of that moment, when it is estimated)."""
     ids = np.asarray(ids, dtype=np.int64).reshape(-1)
     m = len(ids)
     require_unique_ids(ids.tolist())
@@ -433,10 +487,12 @@ def correct(
     rows = [known[int(ids[j])] for j in old]
     innovations = np.zeros((len(old), 3))
     if old:
-        innovations = (y[old] @ state.R.T) - (state.p[rows] - state.x)
-        c_old = None if covariances is None else covariances[old]
-        state = _update(state, rows, y[old], settings.landmark, c_old)
+        y_old, c_old = _rotated(state.C, y[old], None if covariances is None else covariances[old])
+        innovations = (y_old @ state.R.T) - (state.p[rows] - state.x)
+        state = _update(state, rows, y_old, settings.landmark, c_old)
     if fresh:
-        c_new = None if covariances is None else covariances[fresh]
-        state = _augment(state, ids[fresh], y[fresh], settings.landmark, c_new)
+        y_new, c_new = _rotated(
+            state.C, y[fresh], None if covariances is None else covariances[fresh]
+        )
+        state = _augment(state, ids[fresh], y_new, settings.landmark, c_new)
     return state, InekfCorrection(state.stamp_ns, ids[old], innovations, ids[fresh])

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 from lislam_cli.core import so3
 from lislam_cli.core.events import LandmarkFrame
 from lislam_cli.inekf.blocks import InekfStart
-from lislam_cli.inekf.filter import ROBOT, InekfState
+from lislam_cli.inekf.filter import InekfState
 from lislam_cli.observer.blocks import Block
 from lislam_cli.observer.reference import held_flow
 from lislam_cli.run.handover import HandoverBlockEstimator
@@ -182,5 +182,5 @@ def carry_back(
 def _only(s: InekfState, ids: set[int]) -> InekfState:
     """``s`` with only the landmarks ``ids`` (the others are mapped again when seen)."""
     keep = np.array([int(i) in ids for i in s.ids.tolist()], dtype=np.bool_)
-    rows = np.concatenate([np.ones(ROBOT, dtype=np.bool_), np.repeat(keep, 3)])
+    rows = np.concatenate([np.ones(s.base, dtype=np.bool_), np.repeat(keep, 3)])
     return replace(s, ids=s.ids[keep].copy(), p=s.p[keep].copy(), P=s.P[np.ix_(rows, rows)].copy())

@@ -18,6 +18,8 @@ from tests.inekf.helpers import blocks_of
 pytestmark = pytest.mark.skipif(not compiled.HAVE_NUMBA, reason="numba not installed")
 
 SETTINGS = InekfSettings()
+#: the camera-IMU rotation estimated (``inekf.extrinsic_rotation``)
+EXTRINSIC = InekfSettings(extrinsic_rotation=0.1)
 TOL = 1e-9  # relative to each array's largest entry: S is ill-conditioned at the start
 
 
@@ -76,11 +78,17 @@ def _with_covariances(events: list[Event]) -> list[Event]:
     return out
 
 
-@pytest.mark.parametrize(("size", "covariances"), [(300, False), (100_000, False), (300, True)])
-def test_compiled_equals_reference(size: int, covariances: bool) -> None:
+@pytest.mark.parametrize(
+    ("size", "covariances", "settings"),
+    [
+        (300, False, SETTINGS), (100_000, False, SETTINGS), (300, True, SETTINGS),
+        (300, False, EXTRINSIC), (300, True, EXTRINSIC),
+    ],
+)  # fmt: skip
+def test_compiled_equals_reference(size: int, covariances: bool, settings: InekfSettings) -> None:
     initial = InitialEstimate(velocity=(0.2, -0.1, 0.0), gyro_bias=(0.001, 0.0, 0.0))
-    ref = InekfBlockEstimator(SETTINGS, initial, "numpy")
-    fast = InekfBlockEstimator(SETTINGS, initial, "numba")
+    ref = InekfBlockEstimator(settings, initial, "numpy")
+    fast = InekfBlockEstimator(settings, initial, "numba")
     assert not fast.started
     log = _with_covariances(_random_log()) if covariances else _random_log()
     for block in blocks_of(log, size):
@@ -91,6 +99,9 @@ def test_compiled_equals_reference(size: int, covariances: bool) -> None:
             assert a.ids.tolist() == b.ids.tolist()
             for name in ("R", "v", "x", "b_g", "b_a", "p", "P"):
                 _close(getattr(a, name), getattr(b, name))
+            assert (a.C is None) == (b.C is None) == (not settings.estimates_extrinsic)
+            if a.C is not None and b.C is not None:
+                _close(a.C, b.C)
     assert fast.landmarks == ref.landmarks > 10
     assert (fast.imu, fast.frames, fast.frames_before_imu) == (ref.imu, ref.frames, 1)
     for x, y in zip(fast.biases(), ref.biases(), strict=True):
