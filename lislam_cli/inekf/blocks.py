@@ -310,7 +310,7 @@ class _Compiled:
         self.p = np.zeros((16, 3))
         self.P = np.zeros((self.base + 48, self.base + 48))
         self.P[: self.base, : self.base] = start.P
-        self.acc = np.eye(reference.ROBOT)
+        self.acc = np.eye(self.base)
         self.inp = np.zeros(6)
         # stamp, last frame stamp, started, have input, landmarks
         self.clock = np.zeros(5, dtype=np.int64)
@@ -354,7 +354,7 @@ class _Compiled:
         dim = self.base + 3 * n
         self.P[:] = 0.0
         self.P[:dim, :dim] = s.P
-        self.acc[:] = np.eye(reference.ROBOT)
+        self.acc[:] = np.eye(self.base)
         self.inp[:] = start.held
         self.clock[:] = (s.stamp_ns, start.last_frame_ns, 1, 1, n)
         self.elapsed = start.elapsed
@@ -399,7 +399,7 @@ class _Compiled:
             block.query_stamps, f_stamps, applied, offsets, det_rows, det_new, det_y,
             det.cov, det.has_cov, n_after, snap_off,
             self.R, self.v, self.x, self.b, self.p, self.P, self.acc, self.inp, self.clock,
-            self.noise, self.g, self.base, self.C,
+            self.noise, self.g, self.C,
             out.imu_R, out.imu_v, out.imu_x, out.query_R, out.query_v, out.query_x,
             out.query_valid, out.query_frame, z, h, state_stamp, snap, fail, out.imu_P,
             out.imu_bg, frame_b,

@@ -12,10 +12,10 @@ Cholesky.
 
 State arrays: ``R`` (3, 3), ``v``, ``x`` (3), ``b`` (6: ``b_g``, ``b_a``), ``p`` (cap, 3),
 ``P`` (base + 3 cap, base + 3 cap) of which ``[:base + 3n, :base + 3n]`` is used, ``acc``
-(15, 15), ``C`` (3, 3) the camera-IMU rotation estimate. ``base`` is the first landmark
-row: 15, or 18 when the rotation is estimated (its error ``dc`` in rows 15:18, constant
-in propagation like a landmark; :mod:`.filter`'s docstring); with 15 ``C`` is unused and
-the arithmetic is that of the filter without it. ``noise`` is :func:`pack_noise`.
+(base, base), ``C`` (3, 3) the camera-IMU rotation estimate. ``base`` (= ``acc``'s size) is
+the robot block and the first landmark row: 15, or 18 when the rotation is estimated (its
+error ``dc`` in rows 15:18, :mod:`.filter`'s docstring); with 15 ``C`` is unused and the
+arithmetic is that of the filter without it. ``noise`` is :func:`pack_noise`.
 """
 
 from __future__ import annotations
@@ -79,13 +79,26 @@ def _bias_input(R: Array, v: Array, x: Array, B: Array) -> None:
 
 
 @jit
+def _extrinsic_input(B: Array, w: Array, a: Array, Bc: Array) -> None:
+    """``filter._extrinsic_input`` into ``Bc`` (9x3): ``-B_g w^x - B_a a^x``."""
+    for r in range(9):  # row r of -B_g w^x - B_a a^x, written out
+        g0, g1, g2 = B[r, 0], B[r, 1], B[r, 2]
+        a0, a1, a2 = B[r, 3], B[r, 4], B[r, 5]
+        Bc[r, 0] = -(g1 * w[2] - g2 * w[1]) - (a1 * a[2] - a2 * a[1])
+        Bc[r, 1] = -(g2 * w[0] - g0 * w[2]) - (a2 * a[0] - a0 * a[2])
+        Bc[r, 2] = -(g0 * w[1] - g1 * w[0]) - (a0 * a[1] - a1 * a[0])
+
+
+@jit
 def _transition(
     R0: Array, v0: Array, x0: Array, R1: Array, v1: Array, x1: Array, h: float, g: Array,
-    Phi: Array,
+    Phi: Array, wh: Array, ah: Array,
 ) -> None:  # fmt: skip
-    """``filter.transition`` into ``Phi`` (15x15)."""
+    """``filter.transition`` into ``Phi`` (15x15, or 18x18 with the columns of ``dc`` for
+    the held bias-corrected input ``wh``, ``ah``)."""
+    nr = Phi.shape[0]
     Phi[:, :] = 0.0
-    for i in range(ROBOT):
+    for i in range(nr):
         Phi[i, i] = 1.0
     gx = (0.0, -g[2], g[1], g[2], 0.0, -g[0], -g[1], g[0], 0.0)  # g^x by rows
     for a in range(3):
@@ -103,6 +116,16 @@ def _transition(
             for k in range(9):
                 s += Phi[a, k] * B0[k, c]
             Phi[a, 9 + c] = 0.5 * h * s
+    if nr > ROBOT:
+        C0, C1 = np.empty((9, 3)), np.empty((9, 3))
+        _extrinsic_input(B0, wh, ah, C0)
+        _extrinsic_input(B1, wh, ah, C1)
+        for r in range(9):
+            for c in range(3):
+                s = C1[r, c]
+                for k in range(9):
+                    s += Phi[r, k] * C0[k, c]
+                Phi[r, ROBOT + c] = 0.5 * h * s
 
 
 @jit
@@ -139,34 +162,35 @@ def propagate_step(
         a[c] = a_in[c] - b[3 + c]
     R1, v1, x1 = np.empty((3, 3)), np.empty(3), np.empty(3)
     flow(R, v, x, w, a, h, g, R1, v1, x1)
-    Phi = np.empty((ROBOT, ROBOT))
-    _transition(R, v, x, R1, v1, x1, h, g, Phi)
+    nr = acc.shape[0]  # the robot block: 15, or 18 with dc
+    Phi = np.empty((nr, nr))
+    _transition(R, v, x, R1, v1, x1, h, g, Phi, w, a)
     _add_process_noise(P, v, x, h, noise)
-    T = np.zeros((ROBOT, ROBOT))  # Phi P_rr
-    for i in range(ROBOT):
-        for k in range(ROBOT):
+    T = np.zeros((nr, nr))  # Phi P_rr
+    for i in range(nr):
+        for k in range(nr):
             f = Phi[i, k]
             if f != 0.0:
-                for j in range(ROBOT):
+                for j in range(nr):
                     T[i, j] += f * P[k, j]
-    U = np.zeros((ROBOT, ROBOT))  # Phi T^T = Phi P_rr Phi^T
-    for i in range(ROBOT):
-        for k in range(ROBOT):
+    U = np.zeros((nr, nr))  # Phi T^T = Phi P_rr Phi^T
+    for i in range(nr):
+        for k in range(nr):
             f = Phi[i, k]
             if f != 0.0:
-                for j in range(ROBOT):
+                for j in range(nr):
                     U[i, j] += f * T[j, k]
-    for i in range(ROBOT):
-        for j in range(i, ROBOT):
+    for i in range(nr):
+        for j in range(i, nr):
             s = 0.5 * (U[i, j] + U[j, i])
             P[i, j] = s
             P[j, i] = s
-    A = np.zeros((ROBOT, ROBOT))  # Phi acc
-    for i in range(ROBOT):
-        for k in range(ROBOT):
+    A = np.zeros((nr, nr))  # Phi acc
+    for i in range(nr):
+        for k in range(nr):
             f = Phi[i, k]
             if f != 0.0:
-                for j in range(ROBOT):
+                for j in range(nr):
                     A[i, j] += f * acc[k, j]
     acc[:, :] = A
     R[:, :] = R1
@@ -176,19 +200,21 @@ def propagate_step(
 
 @jit
 def flush(P: Array, acc: Array, dim: int) -> None:
-    """``P_rl <- acc P_rl`` (and ``P_lr`` its transpose), ``acc <- I``."""
-    T = np.zeros(ROBOT)
-    for j in range(ROBOT, dim):
-        for i in range(ROBOT):
+    """``P_rl <- acc P_rl`` (and ``P_lr`` its transpose), ``acc <- I`` (``r``: ``acc``'s
+    rows)."""
+    nr = acc.shape[0]
+    T = np.zeros(nr)
+    for j in range(nr, dim):
+        for i in range(nr):
             s = 0.0
-            for k in range(ROBOT):
+            for k in range(nr):
                 s += acc[i, k] * P[k, j]
             T[i] = s
-        for i in range(ROBOT):
+        for i in range(nr):
             P[i, j] = T[i]
             P[j, i] = T[i]
     acc[:, :] = 0.0
-    for i in range(ROBOT):
+    for i in range(nr):
         acc[i, i] = 1.0
 
 
@@ -231,10 +257,9 @@ def _cholesky_solve(S: Array, B: Array) -> bool:
 
 
 @jit
-def _h_rows(M: Array, rows: Ints, p: Array, dim: int, out: Array, base: int, W: Array) -> None:
+def _h_rows(M: Array, rows: Ints, p: Array, dim: int, out: Array, base: int) -> None:
     """``out = H M`` (3m x dim) for a ``dim``-row ``M``: block ``j`` is
-    ``p^_i x M[0:3] - M[6:9] + M[L_i]`` (``+ W[j] M[15:18]`` when ``base > 15``, ``W[j] =
-    (p^_i - x^) x R^``)."""
+    ``p^_i x M[0:3] - M[6:9] + M[L_i]`` (``L_i = base + 3 i``)."""
     for j in range(rows.shape[0]):
         li = base + 3 * rows[j]
         blk = out[3 * j : 3 * j + 3]
@@ -242,24 +267,6 @@ def _h_rows(M: Array, rows: Ints, p: Array, dim: int, out: Array, base: int, W: 
             for c in range(dim):
                 blk[a, c] = M[li + a, c] - M[6 + a, c]
         _hat_mul_left(p[rows[j]], M, dim, blk, 1.0)
-        if base > ROBOT:
-            w = W[j]
-            for a in range(3):
-                for c in range(dim):
-                    blk[a, c] += (
-                        w[a, 0] * M[ROBOT, c] + w[a, 1] * M[ROBOT + 1, c]
-                        + w[a, 2] * M[ROBOT + 2, c]
-                    )  # fmt: skip
-
-
-@jit
-def _lever(d: Array, R: Array, out: Array) -> None:
-    """``out = d x R`` (3x3): the columns ``d x R[:, c]``."""
-    for c in range(3):
-        r0, r1, r2 = R[0, c], R[1, c], R[2, c]
-        out[0, c] = d[1] * r2 - d[2] * r1
-        out[1, c] = d[2] * r0 - d[0] * r2
-        out[2, c] = d[0] * r1 - d[1] * r0
 
 
 @jit
@@ -313,28 +320,21 @@ def _update(
     sigma2: float, cov: Array, full: Bools, z: Array, base: int, C: Array,
 ) -> bool:  # fmt: skip
     """The stacked update of ``filter._update``; ``z`` (3m) receives the innovation.
-    Detection ``j`` has noise ``R cov[j] R^T`` where ``full[j]``, else ``sigma2 I`` (``y``
-    and ``cov`` already rotated by ``C`` when ``base > 15``; ``C`` is then retracted too)."""
+    Detection ``j`` has noise ``R cov[j] R^T`` where ``full[j]``, else ``sigma2 I`` (``y``,
+    ``cov`` already rotated by ``C`` when ``base > 15``; ``C`` is then retracted too)."""
     m = rows.shape[0]
     dim = base + 3 * n
     q = 3 * m
-    W = np.zeros((m, 3, 3))  # (p^_i - x^) x R^: the rows of H on dc
-    if base > ROBOT:
-        d = np.empty(3)
-        for j in range(m):
-            for a in range(3):
-                d[a] = p[rows[j], a] - x[a]
-            _lever(d, R, W[j])
     for j in range(m):
         i = rows[j]
         for a in range(3):
             Ry = R[a, 0] * y[j, 0] + R[a, 1] * y[j, 1] + R[a, 2] * y[j, 2]
             z[3 * j + a] = Ry - (p[i, a] - x[a])
     HP = np.empty((q, dim))
-    _h_rows(P, rows, p, dim, HP, base, W)
+    _h_rows(P, rows, p, dim, HP, base)
     HPt = np.ascontiguousarray(HP[:, :].T)  # P H^T (dim x q): P symmetric
     S = np.empty((q, q))
-    _h_rows(HPt, rows, p, q, S, base, W)  # H (P H^T)
+    _h_rows(HPt, rows, p, q, S, base)  # H (P H^T)
     N = np.zeros((m, 3, 3))  # the world-frame noise blocks of the full detections
     for j in range(m):
         if full[j]:
@@ -363,7 +363,7 @@ def _update(
                     A[a, bb] -= k * HP[c, bb]
     AHt = np.empty((q, dim))  # (A H^T)^T = H A^T
     At = np.ascontiguousarray(A.T)
-    _h_rows(At, rows, p, dim, AHt, base, W)
+    _h_rows(At, rows, p, dim, AHt, base)
     for c in range(q):
         j = c // 3
         if full[j]:
@@ -386,10 +386,14 @@ def _update(
     Q, J, Rn = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     rotation_step(delta[0], delta[1], delta[2], 1.0, R, Q, J, Rn)
     retract_robot(delta, Q, J, Rn, R, v, x, b)
-    if base > ROBOT:  # C^ <- exp(delta_c) C^
+    if base > ROBOT:  # C^ <- exp(d_c) C^, R^ <- (Q R^) exp(-d_c)
         Qc, Jc, Cn = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
         rotation_step(delta[ROBOT], delta[ROBOT + 1], delta[ROBOT + 2], 1.0, C, Qc, Jc, Cn)
         C[:, :] = Cn
+        R0 = R.copy()
+        for a in range(3):
+            for c in range(3):
+                R[a, c] = R0[a, 0] * Qc[c, 0] + R0[a, 1] * Qc[c, 1] + R0[a, 2] * Qc[c, 2]
     D = np.empty((n, 3))  # p^ - p^+
     dxi = np.empty(3)
     for i in range(n):
@@ -423,48 +427,26 @@ def _augment(
     full: bool, base: int,
 ) -> None:  # fmt: skip
     """``filter._augment`` of one landmark measured at ``y`` as row ``n`` of ``p`` (noise
-    ``R cov R^T`` when ``full``, else ``sigma2 I``; ``y``, ``cov`` already rotated by ``C``
-    and ``F`` with ``-(p^ - x^) x R^`` on ``dc`` when ``base > 15``)."""
+    ``R cov R^T`` when ``full``, else ``sigma2 I``), the landmarks from row ``base``."""
     dim = base + 3 * n
     for a in range(3):
         p[n, a] = x[a] + R[a, 0] * y[0] + R[a, 1] * y[1] + R[a, 2] * y[2]
     q = p[n]
-    ext = base > ROBOT
-    Fc = np.zeros((3, 3))  # -(p^ - x^) x R^
-    if ext:
-        d = np.empty(3)
-        for a in range(3):
-            d[a] = x[a] - q[a]
-        _lever(d, R, Fc)
-    FP = np.empty((3, dim))  # -q x P[0:3] + P[6:9] (+ Fc P[15:18])
+    FP = np.empty((3, dim))  # -q x P[0:3] + P[6:9]
     for a in range(3):
         for c in range(dim):
             FP[a, c] = P[6 + a, c]
     _hat_mul_left(q, P[0:3], dim, FP, -1.0)
-    if ext:
-        for a in range(3):
-            for c in range(dim):
-                FP[a, c] += (
-                    Fc[a, 0] * P[ROBOT, c] + Fc[a, 1] * P[ROBOT + 1, c] + Fc[a, 2] * P[ROBOT + 2, c]
-                )
     for a in range(3):
         for c in range(dim):
             P[dim + a, c] = FP[a, c]
             P[c, dim + a] = FP[a, c]
-    cols = base if ext else 9
-    FPt = np.ascontiguousarray(FP[:, 0:cols].T)  # (cols, 3): F P's first columns, transposed
+    FPt = np.ascontiguousarray(FP[:, 0:9].T)  # (9, 3): columns 0:9 of F P, transposed
     blk = np.empty((3, 3))
     for a in range(3):
         for c in range(3):
             blk[a, c] = FPt[6 + a, c]
     _hat_mul_left(q, FPt[0:3], 3, blk, -1.0)  # F (F P)^T
-    if ext:
-        for a in range(3):
-            for c in range(3):
-                blk[a, c] += (
-                    Fc[a, 0] * FPt[ROBOT, c] + Fc[a, 1] * FPt[ROBOT + 1, c]
-                    + Fc[a, 2] * FPt[ROBOT + 2, c]
-                )  # fmt: skip
     if full:
         N = np.empty((3, 3))
         _world_noise(R, cov, N)
@@ -489,16 +471,17 @@ def _rotate_detection(C: Array, y: Array, cov: Array, y_out: Array, cov_out: Arr
 def correct_frame(
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, acc: Array, n: int,
     rows: Ints, y: Array, new: Bools, cov: Array, full: Bools, noise: Array, z_out: Array,
-    base: int, C: Array,
+    C: Array,
 ) -> int:  # fmt: skip
     """One frame: ``rows[j]`` the row of ``p`` measured at ``y[j]`` (covariance ``cov[j]``
     where ``full[j]``, else the constant noise), ``new[j]`` the
     landmarks first seen (rows ``n, n+1, ..`` in order; ``p`` and ``P`` have room).
-    ``z_out`` (m, 3) receives the innovations (zero for new ones). With ``base > 15`` the
-    detections are rotated by ``C`` (the known ones before the update, the new ones by
-    the updated ``C``). Returns the number of landmarks after the frame, or -1 when ``S``
-    is not positive definite."""
+    ``z_out`` (m, 3) receives the innovations (zero for new ones). With the rotation
+    estimated (``acc`` 18x18) the detections are rotated by ``C`` (the known ones before
+    the update, the new ones by the updated ``C``). Returns the number of landmarks after
+    the frame, or -1 when ``S`` is not positive definite."""
     m = rows.shape[0]
+    base = acc.shape[0]
     ext = base > ROBOT
     flush(P, acc, base + 3 * n)
     known = 0
@@ -552,15 +535,15 @@ def block_loop(
     det_new: Bools, det_y: Array, det_cov: Array, det_full: Bools, n_after: Ints,
     snap_off: Ints,
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, acc: Array, inp: Array,
-    clock: Ints, noise: Array, g: Array, base: int, C: Array,
+    clock: Ints, noise: Array, g: Array, C: Array,
     imu_R: Array, imu_v: Array, imu_x: Array, query_R: Array, query_v: Array, query_x: Array,
     query_valid: Bools, query_frame: Ints, z_out: Array, h_out: Array, state_stamp: Ints,
     snap: Array, fail: Ints, imu_P: Array, imu_bg: Array, frame_b: Array,
 ) -> int:  # fmt: skip
     """A block of events (``observer.blocks.Block`` order) through the filter, state in place.
 
-    ``clock``: stamp, last frame stamp, started, have input, landmarks; ``base``, ``C``:
-    the first landmark row and the camera-IMU rotation (module docstring). An IMU sample
+    ``clock``: stamp, last frame stamp, started, have input, landmarks; ``C`` the
+    camera-IMU rotation (used when ``acc`` is 18x18: module docstring). An IMU sample
     propagates with the held input to its stamp and becomes the held input; a query
     propagates a copy of the mean; an applied frame propagates, then
     :func:`correct_frame`. ``imu_P`` (k, 15, 15) and ``imu_bg`` (k, 3) receive the robot
@@ -619,7 +602,7 @@ def block_loop(
             lo, hi = offsets[j], offsets[j + 1]
             n = correct_frame(R, v, x, b, p, P, acc, clock[4], det_rows[lo:hi], det_y[lo:hi],
                               det_new[lo:hi], det_cov[lo:hi], det_full[lo:hi], noise,
-                              z_out[lo:hi], base, C)  # fmt: skip
+                              z_out[lo:hi], C)  # fmt: skip
             if n < 0:
                 fail[0] = e
                 return 2
@@ -637,7 +620,7 @@ def block_loop(
             if not ok:
                 fail[0] = e
                 return 2
-    flush(P, acc, base + 3 * clock[4])
+    flush(P, acc, acc.shape[0] + 3 * clock[4])
     return 0
 
 
@@ -660,9 +643,9 @@ SOURCES = (
 if HAVE_NUMBA:  # pragma: no cover - depends on the environment
     refresh(
         (
-            _hat_mul_left, _bias_input, _transition, _add_process_noise, propagate_step, flush,
-            _cholesky_solve, _h_rows, _lever, _world_noise, _update, _augment,
-            _rotate_detection, correct_frame, _finite, block_loop,
+            _hat_mul_left, _bias_input, _extrinsic_input, _transition, _add_process_noise, propagate_step, flush,
+            _cholesky_solve, _h_rows, _world_noise, _update, _augment, _rotate_detection,
+            correct_frame, _finite, block_loop,
         ),
         SOURCES,
     )  # fmt: skip

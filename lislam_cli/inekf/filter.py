@@ -31,15 +31,24 @@ cross terms from it).
 
 The camera-IMU rotation (opt-in, ``InekfSettings.extrinsic_rotation`` > 0). A detection
 arrives in the IMU frame through the configured extrinsic; a constant correction ``C``
-remains: ``y = C^T R^T (p - x) + n`` (the smoother's model ``X^-1 L = C y``). Its error is
-``C = exp(dc) C^`` (about the IMU axes, as the smoother reports it), constant in
-propagation (identity transition, no noise: a fixed mount). With ``C^`` the innovation is
-``z = R^ C^ y - (p^ - x^)`` and, to first order, ``H_i e = p^_i x xi_R - xi_x + e_i +
-(p^_i - x^) x R^ dc`` (from ``C^ C^T = exp(-dc)``: ``R^ (I - dc x) R^T (p - x)``); its
-noise is ``R^ C^ N C^T R^T``. The update retracts ``C^ <- exp(K_c z) C^``; a new landmark
-is placed at ``p^ = x^ + R^ C^ y`` with ``e_new = xi_x - p^ x xi_R - (p^ - x^) x R^ dc -
-R^ C^ n``. ``dc`` is a state like a landmark (constant, no noise), so propagation is
-unchanged.
+remains: ``y = C^T R^T (p - x) + n`` (the smoother's model ``X^-1 L = C y``), with the
+error ``C = exp(dc) C^`` (about the IMU axes, as the smoother reports it). The
+landmarks are seen from the rotated frame ``D = R C``: ``y = D^T (p - x) + n`` is the
+same right-invariant observation with ``D`` in place of ``R``. So the invariant error is
+taken on ``(D, v, x, p)``, ``D = exp(xi_R) D^`` (``D^ = R^ C^``), and ``C`` enters the
+dynamics as the biases do: ``D' = D (C^T w)x``, ``v' = D C^T a + g`` and, to first
+order, ``C^T w = C^T (w^ - zeta_g) ~ C^^T (w^ - zeta_g + w^ x dc)`` (likewise ``a``):
+``dc`` is a bias error ``zeta_g = -w^ x dc``, ``zeta_a = -a^ x dc``, i.e. the columns
+``B_c = -B_g w^x - B_a a^x`` of the bias input (``w^ = gyro - b^_g``, ``a^ = accel -
+b^_a``), constant in propagation (no noise: a fixed mount). The innovation
+``z = R^ C^ y - (p^ - x^)``, ``H``, the landmarks' initialisation ``p^ = x^ + R^ C^ y``
+and the noise ``R^ C^ N C^T R^T`` are the plain filter's with ``D^`` (``H`` has no
+``dc`` column: ``dc`` is seen through the IMU); the retraction is ``D^ <- exp(d_R) D^``,
+``C^ <- exp(d_c) C^``, i.e. ``R^ <- exp(d_R) R^ exp(-d_c)``. (A first form with the
+error on ``R`` and ``dc`` in ``H``, ``(p^ - x^) x R^ dc``, was consistent to first order
+but overconfident: on a 10-s figure eight with 1 cm detection noise and no rotation it
+reported 0.08 deg standard deviations around a 0.5 deg error.) The robot block is then
+18 rows (``dc`` after the biases) whose last three are constant.
 
 Row layout of ``P``: ``xi_R`` 0:3, ``xi_v`` 3:6, ``xi_x`` 6:9, ``zeta_g`` 9:12,
 ``zeta_a`` 12:15; with the rotation estimated ``dc`` 15:18; then landmark ``j`` at
@@ -268,19 +277,32 @@ def _bias_input(R: Array, v: Array, x: Array) -> Array:
     return B
 
 
-def transition(
-    R0: Array, v0: Array, x0: Array, R1: Array, v1: Array, x1: Array, h: float, g: Array
-) -> Array:
-    """The robot block ``Phi`` (15x15) of one IMU interval of length ``h`` from the
-    estimate ``(R0, v0, x0)`` to ``(R1, v1, x1)``.
+def _extrinsic_input(B: Array, w: Array, a: Array) -> Array:
+    """``B_c = -B_g w^x - B_a a^x`` (9x3): how ``dc`` drives the navigation errors."""
+    out: Array = -(B[:, 0:3] @ so3.hat(w)) - B[:, 3:6] @ so3.hat(a)
+    return out
 
-    Navigation part exact (``exp(A_nn h)``); bias columns
+
+def transition(
+    R0: Array, v0: Array, x0: Array, R1: Array, v1: Array, x1: Array, h: float, g: Array,
+    wa: tuple[Array, Array] | None = None,
+) -> Array:  # fmt: skip
+    """The robot block ``Phi`` (15x15) of one IMU interval of length ``h`` from the
+    estimate ``(R0, v0, x0)`` to ``(R1, v1, x1)``; with ``wa`` (the held rate and
+    acceleration, bias-corrected) 18x18, the last three columns those of ``dc``.
+
+    Navigation part exact (``exp(A_nn h)``); bias (and ``dc``) columns
     ``int_0^h exp(A_nn (h - s)) B(s) ds`` by the trapezoidal rule (second order in ``h``).
     """
     N = _nav_flow(h, g)
-    Phi = np.eye(ROBOT)
+    B0, B1 = _bias_input(R0, v0, x0), _bias_input(R1, v1, x1)
+    Phi = np.eye(ROBOT if wa is None else ROBOT + EXTRINSIC)
     Phi[0:9, 0:9] = N
-    Phi[0:9, 9:15] = 0.5 * h * (N @ _bias_input(R0, v0, x0) + _bias_input(R1, v1, x1))
+    Phi[0:9, 9:15] = 0.5 * h * (N @ B0 + B1)
+    if wa is not None:
+        w, a = wa
+        Bc0, Bc1 = _extrinsic_input(B0, w, a), _extrinsic_input(B1, w, a)
+        Phi[0:9, ROBOT : ROBOT + EXTRINSIC] = 0.5 * h * (N @ Bc0 + Bc1)
     return Phi
 
 
@@ -312,17 +334,17 @@ class _Nav(Protocol):
 
 
 def flow(
-    state: _Nav, gyro: Array, accel: Array, h: float, g: Array
+    state: _Nav, gyro: Array, accel: Array, h: float, g: Array, extrinsic: bool = False
 ) -> tuple[Array, Array, Array, Array]:
     """The mean after ``h`` seconds of the held input (``R+ = R exp(w h)``,
     ``v+ = v + R Gamma1(w h) a h + g h``, ``x+ = x + v h + R Gamma2(w h) a h^2 + g h^2/2``
     with ``w = gyro - b_g``, ``a = accel - b_a``) and the robot block ``Phi`` of the
-    interval."""
+    interval (18x18 with the ``extrinsic`` rotation's columns)."""
     w = np.asarray(gyro, dtype=np.float64) - state.b_g
     a = np.asarray(accel, dtype=np.float64) - state.b_a
     R, v, x = state.R, state.v, state.x
     R1, v1, x1 = held_flow(R, v, x, w, a, h, g)
-    return R1, v1, x1, transition(R, v, x, R1, v1, x1, h, g)
+    return R1, v1, x1, transition(R, v, x, R1, v1, x1, h, g, (w, a) if extrinsic else None)
 
 
 def propagate(
@@ -332,21 +354,26 @@ def propagate(
 
     Mean: the exact flow ``R+ = R exp(w h)``, ``v+ = v + R Gamma1(w h) a h + g h``,
     ``x+ = x + v h + R Gamma2(w h) a h^2 + g h^2/2`` with ``w = gyro - b_g``,
-    ``a = accel - b_a``. Covariance: ``P_rr <- Phi (P_rr + Q) Phi^T``, ``P_rl <- Phi P_rl``;
-    the landmark block is unchanged.
+    ``a = accel - b_a``. Covariance: ``P_rr <- Phi (P_rr + Q) Phi^T``, ``P_rl <- Phi P_rl``
+    (``r``: the robot rows, ``dc``'s included when it is estimated); the landmark block is
+    unchanged.
     """
     if stamp_ns < state.stamp_ns:
         raise ObserverError(f"cannot propagate backwards from {state.stamp_ns} ns to {stamp_ns} ns")
     h = (stamp_ns - state.stamp_ns) * 1e-9
     if h == 0.0:
         return state
-    R1, v1, x1, Phi = flow(state, gyro, accel, h, settings.gravity.vector)
+    ext = state.C is not None
+    R1, v1, x1, Phi = flow(state, gyro, accel, h, settings.gravity.vector, ext)
     P = state.P.copy()
-    r = slice(0, ROBOT)
+    nr = state.base
+    r = slice(0, nr)
     Q = process_noise(state.v, state.x, h, settings.imu)
+    if ext:
+        Q = np.pad(Q, (0, EXTRINSIC))
     P[r, r] = _symmetric(Phi @ (P[r, r] + Q) @ Phi.T)
-    P[r, ROBOT:] = Phi @ P[r, ROBOT:]
-    P[ROBOT:, r] = P[r, ROBOT:].T
+    P[r, nr:] = Phi @ P[r, nr:]
+    P[nr:, r] = P[r, nr:].T
     return replace(state, stamp_ns=stamp_ns, R=R1, v=v1, x=x1, P=P)
 
 
@@ -367,8 +394,6 @@ def _observation(state: InekfState, rows: list[int], y: Array) -> tuple[Array, A
         H[s, 0:3] = so3.hat(state.p[i])
         H[s, 6:9] = -np.eye(3)
         H[s, base + 3 * i : base + 3 * i + 3] = np.eye(3)
-        if state.C is not None:
-            H[s, ROBOT : ROBOT + EXTRINSIC] = so3.hat(state.p[i] - state.x) @ state.R
     return z, H
 
 
@@ -412,10 +437,13 @@ def _update(
     for i in range(n):
         M[base + 3 * i : base + 3 * i + 3, 0:3] = so3.hat(state.p[i] - p_new[i])
     P_new = M @ P_new @ M.T
-    C = None if state.C is None else so3.exp(delta[ROBOT : ROBOT + EXTRINSIC]) @ state.C
+    R, C = Q @ state.R, None
+    if state.C is not None:  # D^ <- Q D^, C^ <- exp(d_c) C^: R^ <- Q R^ exp(-d_c)
+        dc = delta[ROBOT : ROBOT + EXTRINSIC]
+        R, C = R @ so3.exp(-dc), so3.exp(dc) @ state.C
     return replace(
         state,
-        R=Q @ state.R,
+        R=R,
         v=Q @ state.v + J @ delta[3:6],
         x=Q @ state.x + J @ delta[6:9],
         b_g=state.b_g + delta[9:12],
@@ -430,9 +458,9 @@ def _augment(
     state: InekfState, ids: IdArray, y: Array, sigma: float, cov: Array | None = None
 ) -> InekfState:
     """Add landmarks at ``p^ = x^ + R^ y``: ``e_new = F e - R^ n`` with
-    ``F = [-p^ x, 0, I, 0, 0, 0..]`` (and ``-(p^ - x^) x R^`` on ``dc``; ``y`` already
-    rotated by ``C^``), so ``P_new,: = F P`` and ``P_new,new = F P F^T + sigma^2 I``
-    (``+ R^ C_j R^^T`` per landmark with covariances)."""
+    ``F = [-p^ x, 0, I, 0, 0, 0..]`` (``y`` already rotated by ``C^``), so ``P_new,: = F P``
+    and ``P_new,new = F P F^T + sigma^2 I`` (``+ R^ C_j R^^T`` per landmark with
+    covariances)."""
     P = state.P
     dim, k = P.shape[0], len(ids)
     p_new = state.x + y @ state.R.T
@@ -440,8 +468,6 @@ def _augment(
     for j in range(k):
         F[3 * j : 3 * j + 3, 0:3] = -so3.hat(p_new[j])
         F[3 * j : 3 * j + 3, 6:9] = np.eye(3)
-        if state.C is not None:
-            F[3 * j : 3 * j + 3, ROBOT : ROBOT + EXTRINSIC] = -so3.hat(p_new[j] - state.x) @ state.R
     FP = F @ P
     out = np.zeros((dim + 3 * k, dim + 3 * k))
     out[:dim, :dim] = P
