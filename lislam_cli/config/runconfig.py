@@ -433,6 +433,12 @@ def config_from_dict(data: Mapping[str, Any], base: Path | None = None) -> RunCo
                 f"observer, not of {estimator}"
             )
     observer = _observer(raw_observer)
+    inekf = _inekf(mapping("inekf", data.get("inekf", {})), observer.gravity)
+    if gain_mode == "information" and inekf.estimates_extrinsic:
+        raise ConfigError(
+            "config key inekf.extrinsic_rotation: the camera-IMU rotation is estimated by the "
+            "dense filter (estimator: inekf or observer+inekf), not by observer.gains: information"
+        )
     return RunConfig(
         observer=observer,
         initial=_initial(mapping("initial", data.get("initial", {}))),
@@ -446,7 +452,7 @@ def config_from_dict(data: Mapping[str, Any], base: Path | None = None) -> RunCo
         reorder_window=window,
         backend=backend,
         estimator=estimator,
-        inekf=_inekf(mapping("inekf", data.get("inekf", {})), observer.gravity),
+        inekf=inekf,
         smoother=_smoother(data.get("smoother", {})),
         handover=_handover(mapping("handover", data.get("handover", {}))),
         gain_mode=gain_mode,

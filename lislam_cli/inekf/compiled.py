@@ -643,7 +643,8 @@ SOURCES = (
 if HAVE_NUMBA:  # pragma: no cover - depends on the environment
     refresh(
         (
-            _hat_mul_left, _bias_input, _extrinsic_input, _transition, _add_process_noise, propagate_step, flush,
+            _hat_mul_left, _bias_input, _extrinsic_input, _transition, _add_process_noise,
+            propagate_step, flush,
             _cholesky_solve, _h_rows, _world_noise, _update, _augment, _rotate_detection,
             correct_frame, _finite, block_loop,
         ),

@@ -52,9 +52,11 @@ import yaml
 from mcap.reader import make_reader
 
 from lislam_cli.config.runconfig import RunConfig
+from lislam_cli.core import so3
 from lislam_cli.core.tf_chain import DynamicEdges
 from lislam_cli.errors import ConfigError, LogError
-from lislam_cli.inekf.blocks import InekfStart
+from lislam_cli.inekf.blocks import InekfBlockEstimator, InekfStart
+from lislam_cli.inekf.filter import EXTRINSIC, ROBOT
 from lislam_cli.logs.bag_index import ChunkedBag, open_chunked_bag
 from lislam_cli.logs.db3_index import ChunkedDb3, open_chunked_db3
 from lislam_cli.logs.mcap_index import ChunkedMcap, open_chunked
@@ -429,6 +431,7 @@ def run_log(
                     **_prepass_metadata(prepass),
                     **(smoothed_metadata(smoothed) if smoothed is not None else {}),
                     **_handover_metadata(run.estimator),
+                    **_rotation_metadata(run.estimator),
                 },
             )
     samples, last, rms_att, rms_vel, rms_lm = run.summary_values()
@@ -511,11 +514,46 @@ def _smooth(
 
 
 def _notes(est: AnyBlockEstimator) -> tuple[str, ...]:
+    rotation = _filter_rotation(est)
+    found: tuple[str, ...] = ()
+    if rotation is not None:
+        C, sigma = rotation
+        phi = np.degrees(so3.log(C))
+        found = (
+            "camera-IMU rotation estimated by the filter: "
+            f"[{', '.join(f'{c:.3f}' for c in phi)}] deg (rotation vector, IMU axes), "
+            f"sigma [{', '.join(f'{c:.3f}' for c in np.degrees(sigma))}] deg",
+        )
     if not isinstance(est, HandoverBlockEstimator):
-        return ()
+        return found
     if not est.events:
-        return ("no hand-over: the observer's innovations never passed the test",)
-    return tuple(e.describe() for e in est.events)
+        return ("no hand-over: the observer's innovations never passed the test", *found)
+    return (*(e.describe() for e in est.events), *found)
+
+
+def _filter_rotation(est: AnyBlockEstimator) -> tuple[np.ndarray, np.ndarray] | None:
+    """The dense filter's camera-IMU rotation ``C^`` and its standard deviations [rad]
+    at the end of the run (``inekf.extrinsic_rotation`` > 0), else None."""
+    f = est.filter if isinstance(est, HandoverBlockEstimator) else est
+    if not isinstance(f, InekfBlockEstimator) or not f.started:
+        return None
+    s = f.state()
+    if s.C is None:
+        return None
+    rows = slice(ROBOT, ROBOT + EXTRINSIC)
+    return s.C, np.sqrt(np.diag(s.P[rows, rows]))
+
+
+def _rotation_metadata(est: AnyBlockEstimator) -> dict[str, str]:
+    """``inekf_rotation_xyzw`` and ``inekf_rotation_sigma`` [rad] when estimated."""
+    rotation = _filter_rotation(est)
+    if rotation is None:
+        return {}
+    C, sigma = rotation
+    return {
+        "inekf_rotation_xyzw": " ".join(repr(float(v)) for v in so3.to_quaternion_xyzw(C)),
+        "inekf_rotation_sigma": " ".join(repr(float(v)) for v in sigma),
+    }
 
 
 def _handover_metadata(est: AnyBlockEstimator) -> dict[str, str]:

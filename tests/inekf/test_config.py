@@ -55,6 +55,11 @@ def test_values_and_gravity_from_the_observer(tmp_path: Path) -> None:
         ({"inekf": {"landmark": 0}}, "inekf.landmark must be a finite number > 0"),
         ({"inekf": {"initial_std": {"position": 0.0}}}, "inekf.initial_std.position must be"),
         ({"inekf": []}, "inekf must be a mapping"),
+        ({"inekf": {"extrinsic_rotation": -0.1}}, "inekf.extrinsic_rotation must be a finite"),
+        (
+            {"observer": {"gains": "information"}, "inekf": {"extrinsic_rotation": 0.1}},
+            "inekf.extrinsic_rotation: the camera-IMU rotation is estimated by the dense",
+        ),
     ],
 )
 def test_bad_values_name_the_key(data: dict[str, object], message: str) -> None:
@@ -71,5 +76,20 @@ def test_readme_documents_the_keys_with_the_defaults() -> None:
     default = InekfSettings()
     assert documented.imu == default.imu
     assert documented.landmark == default.landmark
+    assert documented.extrinsic_rotation == default.extrinsic_rotation == 0.0
     for name, value in vars(default.initial_std).items():
         assert getattr(documented.initial_std, name) == pytest.approx(value, rel=1e-3)
+
+
+def test_extrinsic_rotation_is_opt_in_and_reads_back() -> None:
+    """Absent or 0: not estimated and not in the metadata (outputs as before); > 0: a
+    state with that prior, written to the metadata and read back."""
+    off = config_from_dict({"estimator": "inekf"})
+    assert not off.inekf.estimates_extrinsic
+    assert "extrinsic_rotation" not in off.as_dict()["inekf"]
+    assert config_from_dict({"estimator": "inekf", "inekf": {"extrinsic_rotation": 0}}) == off
+    on = config_from_dict({"estimator": "inekf", "inekf": {"extrinsic_rotation": 0.1}})
+    assert on.inekf.estimates_extrinsic
+    assert on.inekf.extrinsic_rotation == 0.1
+    assert on.as_dict()["inekf"]["extrinsic_rotation"] == 0.1
+    assert config_from_dict(on.as_dict()) == on

@@ -173,3 +173,97 @@ def test_detection_covariances_weigh_the_update() -> None:
     moved_aniso = np.abs(aniso.p - state.p).sum(axis=0)
     assert moved_aniso[0] < 0.1 * moved[0]  # x: loose, barely moved
     assert moved_aniso[1] > 0.5 * moved[1]  # y: as tight as before
+
+
+# -- the camera-IMU rotation (inekf.extrinsic_rotation) --------------------------------
+
+EXTRINSIC = dataclasses.replace(SETTINGS, extrinsic_rotation=0.1)
+#: the true correction of the tests: 3 degrees about a horizontal axis (a tilt)
+TRUE_C = so3.exp(np.radians(3.0) * np.array([0.6, 0.8, 0.0]))
+
+
+def _rotated_log(sc: Figure8Scenario) -> list[ImuSample | LandmarkFrame]:
+    """The figure eight seen by a sensor rotated by ``TRUE_C``: ``y = C^T R^T (p - x)``."""
+    out: list[ImuSample | LandmarkFrame] = []
+    for e in simulate(sc).events():
+        if isinstance(e, LandmarkFrame):
+            out.append(dataclasses.replace(e, positions=e.positions @ TRUE_C))
+        elif isinstance(e, ImuSample):
+            out.append(e)
+    return out
+
+
+def test_extrinsic_rotation_converges_to_the_true_one() -> None:
+    """A 20-s figure eight from the identity start, 3 degrees of camera-IMU rotation:
+    the estimate within 0.4 deg of it (measured 0.13 deg, sigmas 0.2-0.9 deg), the tilt
+    of the last 10 s below 0.5 deg (the plain filter: 2.9 deg)."""
+    sc = Figure8Scenario(duration=20.0, seed=4)
+    est = InekfBlockEstimator(EXTRINSIC, InitialEstimate())
+    tilt = []
+    for block in blocks_of(_rotated_log(sc), 2048):
+        result = est.run(block)
+        for j in range(0, len(block.imu_stamps), 10):
+            tr = figure8_truth(sc, (int(block.imu_stamps[j]) - sc.start_ns) * 1e-9)
+            tilt.append(tilt_deg(result.imu_R[j], tr.R, D))
+    s = est.state()
+    assert s.C is not None
+    error = np.degrees(np.linalg.norm(so3.log(s.C @ TRUE_C.T)))
+    assert error < 0.4
+    sigma = np.degrees(np.sqrt(np.diag(s.P[15:18, 15:18])))
+    assert np.all(sigma < 1.5)
+    late = np.array(tilt[len(tilt) // 2 :])
+    assert float(np.sqrt(np.mean(late**2))) < 0.5
+
+
+def test_a_vanishing_extrinsic_prior_is_the_plain_filter() -> None:
+    """With ``extrinsic_rotation`` -> 0 the filter is the plain one (1e-9)."""
+    sc = Figure8Scenario(duration=4.0, seed=5)
+    events = [e for e in simulate(sc).events() if isinstance(e, ImuSample | LandmarkFrame)]
+    start = events[0].stamp_ns
+    plain = _run(events, reference.initial_state(start, SETTINGS))
+    tiny = dataclasses.replace(SETTINGS, extrinsic_rotation=1e-12)
+    held: ImuSample | None = None
+    state = reference.initial_state(start, tiny)
+    for e in events:
+        if isinstance(e, ImuSample):
+            if held is not None:
+                state = reference.propagate(state, held.gyro, held.accel, e.stamp_ns, tiny)
+            held = e
+        else:
+            assert held is not None
+            state = reference.propagate(state, held.gyro, held.accel, e.stamp_ns, tiny)
+            state, _ = reference.correct(state, e.ids, e.positions, tiny)
+    a = plain[-1]
+    assert state.C is not None
+    assert state.base == 18
+    for name in ("R", "v", "x", "b_g", "b_a", "p"):
+        np.testing.assert_allclose(getattr(state, name), getattr(a, name), rtol=0, atol=1e-9)
+    keep = np.r_[0:15, 18 : state.P.shape[0]]
+    scale = float(np.abs(a.P).max())
+    np.testing.assert_allclose(state.P[np.ix_(keep, keep)], a.P, rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(state.C, np.eye(3), rtol=0, atol=1e-12)
+
+
+def test_covariance_with_the_extrinsic_stays_symmetric_positive_definite() -> None:
+    sc = Figure8Scenario(duration=6.0, seed=5)
+    events = _rotated_log(sc)
+    held: ImuSample | None = None
+    state = reference.initial_state(events[0].stamp_ns, EXTRINSIC)
+    frames = 0
+    for e in events:
+        if isinstance(e, ImuSample):
+            if held is not None:
+                state = reference.propagate(state, held.gyro, held.accel, e.stamp_ns, EXTRINSIC)
+            held = e
+            continue
+        if held is None:
+            continue
+        state = reference.propagate(state, held.gyro, held.accel, e.stamp_ns, EXTRINSIC)
+        state, _ = reference.correct(state, e.ids, e.positions, EXTRINSIC)
+        frames += 1
+        assert state.P.shape == (18 + 3 * len(state.ids),) * 2
+        np.testing.assert_array_equal(state.P, state.P.T)
+        assert float(np.linalg.eigvalsh(state.P).min()) > 0.0
+    assert frames > 100
+    assert state.C is not None
+    np.testing.assert_allclose(state.C.T @ state.C, np.eye(3), atol=1e-12)

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from typer.testing import CliRunner
 
@@ -168,3 +169,35 @@ def test_replay_takes_the_estimator() -> None:
     assert fast.position_4dof < 0.05
     for name in ("tilt_deg", "body_velocity", "landmark", "position_4dof"):
         np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=1e-8)
+
+
+def test_the_camera_imu_rotation_is_estimated_and_reported(tmp_path: Path) -> None:
+    """``inekf: {extrinsic_rotation: 0.1}`` on the development set's 5-degree rotation
+    (20 s): the rotation found (its angle within 0.5 deg of 5 deg; measured 4.999 deg),
+    printed and in the metadata with its sigmas; the tilt after 10 s below 0.5 deg
+    (measured 0.133 deg; the plain filter's 5 deg)."""
+    log = tmp_path / "r5.mcap"
+    res = runner.invoke(app, ["simulate", "rotation-5deg", "-o", str(log), "--duration", "20"])
+    assert res.exit_code == 0, res.output
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(
+        yaml.safe_dump(
+            {"estimator": "inekf", "smoother": False, "inekf": {"extrinsic_rotation": 0.1}}
+        )
+    )
+    out = tmp_path / "out.mcap"
+    res = runner.invoke(app, ["run", str(log), "-o", str(out), "--config", str(cfg)])
+    assert res.exit_code == 0, res.output
+    assert "estimator: camera-IMU rotation estimated by the filter" in res.output
+    with out.open("rb") as f:
+        meta = next(m.metadata for m in make_reader(f).iter_metadata() if m.name == "lislam")
+    q = np.array([float(v) for v in meta["inekf_rotation_xyzw"].split()])
+    sigma = np.array([float(v) for v in meta["inekf_rotation_sigma"].split()])
+    angle = math.degrees(2.0 * math.atan2(float(np.linalg.norm(q[:3])), abs(float(q[3]))))
+    assert abs(angle - 5.0) < 0.5
+    assert np.all(np.isfinite(sigma))
+    assert np.all(sigma < math.radians(2.0))
+    assert yaml.safe_load(meta["config"])["inekf"]["extrinsic_rotation"] == 0.1
+    s = run_log(log, tmp_path / "again.mcap", load_config(cfg)).errors
+    assert s is not None
+    assert math.degrees(s.settled_rms_reduced_attitude) < 0.5
