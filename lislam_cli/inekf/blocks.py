@@ -102,6 +102,11 @@ class InekfBlockEstimator:
     ) -> InekfBlockEstimator:
         """A filter that carries on from ``start`` (e.g. another estimator's estimate with
         a stated covariance) instead of starting at the first IMU sample."""
+        if (start.state.C is not None) != settings.estimates_extrinsic:
+            raise ObserverError(
+                "the start's camera-IMU rotation does not match inekf.extrinsic_rotation "
+                f"({settings.extrinsic_rotation!r})"
+            )
         est = cls(settings, InitialEstimate(), backend)
         est._core.resume(start)
         return est
@@ -338,10 +343,6 @@ class _Compiled:
 
     def resume(self, start: InekfStart) -> None:
         s = start.state
-        if s.base != self.base:
-            raise ObserverError(
-                "the start's camera-IMU rotation does not match inekf.extrinsic_rotation"
-            )
         n = len(s.ids)
         if s.C is not None:
             self.C[:] = s.C

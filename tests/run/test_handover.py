@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from lislam_cli.config.runconfig import RunConfig, config_from_dict
 from lislam_cli.core import so3
-from lislam_cli.errors import ConfigError
+from lislam_cli.core.events import LandmarkFrame
+from lislam_cli.errors import ConfigError, ObserverError
 from lislam_cli.inekf import compiled
 from lislam_cli.inekf.blocks import InekfBlockEstimator
 from lislam_cli.inekf.filter import HandoverSettings, InekfSettings
@@ -65,18 +68,51 @@ def test_before_the_hand_over_it_is_the_observer_exactly() -> None:
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_the_filter_resumes_from_a_checkpoint_as_if_uninterrupted(backend: str) -> None:
+@pytest.mark.parametrize("extrinsic", [0.0, 0.1])
+def test_the_filter_resumes_from_a_checkpoint_as_if_uninterrupted(
+    backend: str, extrinsic: float
+) -> None:
     events = list(simulate(Figure8Scenario(duration=2.0, seed=4)).events())
     blocks = blocks_of(events, 400)
-    whole = InekfBlockEstimator(InekfSettings(), InitialEstimate(), backend)
+    settings = InekfSettings(extrinsic_rotation=extrinsic)
+    whole = InekfBlockEstimator(settings, InitialEstimate(), backend)
     for block in blocks[:2]:
         whole.run(block)
-    again = InekfBlockEstimator.resume(InekfSettings(), whole.checkpoint(), backend)
+    again = InekfBlockEstimator.resume(settings, whole.checkpoint(), backend)
     for block in blocks[2:]:
         a, b = again.run(block), whole.run(block)
         np.testing.assert_allclose(a.imu_x, b.imu_x, rtol=0, atol=1e-12)
         np.testing.assert_allclose(a.frames[-1].p, b.frames[-1].p, rtol=0, atol=1e-12)
     np.testing.assert_allclose(again.state().P, whole.state().P, rtol=0, atol=1e-12)
+    if extrinsic:
+        C = again.state().C
+        assert C is not None
+        np.testing.assert_allclose(C, whole.state().C, rtol=0, atol=1e-12)
+        with pytest.raises(ObserverError, match="camera-IMU rotation"):
+            InekfBlockEstimator.resume(InekfSettings(), whole.checkpoint(), backend)
+
+
+def test_the_hand_over_carries_the_camera_imu_rotation() -> None:
+    """``observer+inekf`` with ``inekf.extrinsic_rotation``: the filter starts with the
+    rotation's prior (rows 15:18 of its covariance, ``C^ = I``) and estimates it."""
+    sc = Figure8Scenario(duration=20.0, seed=3)
+    sim = simulate(sc)
+    C = so3.exp(np.radians(3.0) * np.array([0.6, 0.8, 0.0]))
+    events = [
+        replace(e, positions=e.positions @ C) if isinstance(e, LandmarkFrame) else e
+        for e in sim.events()
+    ]
+    settings = InekfSettings(extrinsic_rotation=0.1)
+    plain = replay(events, sim.true_map, OBSERVER, InitialEstimate(), "numba", "observer+inekf")
+    both = replay(
+        events, sim.true_map, OBSERVER, InitialEstimate(), "numba", "observer+inekf", settings
+    )
+    assert "hand-over to the invariant EKF" in both.notes[0]
+    assert np.isfinite(both.tilt).all()
+    late_p, late_b = plain.t >= 15.0, both.t >= 15.0
+    tilt_p = np.sqrt(np.mean(plain.tilt[late_p] ** 2))
+    tilt_b = np.sqrt(np.mean(both.tilt[late_b] ** 2))
+    assert tilt_b < 0.5 * tilt_p
 
 
 def test_from_180_degrees_off_it_hands_over_and_beats_the_observer() -> None:
