@@ -85,9 +85,10 @@ def test_the_filter_resumes_from_a_checkpoint_as_if_uninterrupted(
         np.testing.assert_allclose(a.frames[-1].p, b.frames[-1].p, rtol=0, atol=1e-12)
     np.testing.assert_allclose(again.state().P, whole.state().P, rtol=0, atol=1e-12)
     if extrinsic:
-        C = again.state().C
+        C, C_whole = again.state().C, whole.state().C
         assert C is not None
-        np.testing.assert_allclose(C, whole.state().C, rtol=0, atol=1e-12)
+        assert C_whole is not None
+        np.testing.assert_allclose(C, C_whole, rtol=0, atol=1e-12)
         with pytest.raises(ObserverError, match="camera-IMU rotation"):
             InekfBlockEstimator.resume(InekfSettings(), whole.checkpoint(), backend)
 
