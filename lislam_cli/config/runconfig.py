@@ -181,6 +181,12 @@ class RunConfig:
                 "imu": dict(vars(self.inekf.imu)),
                 "landmark": self.inekf.landmark,
                 "initial_std": dict(vars(self.inekf.initial_std)),
+                # only when estimated: the other runs' metadata stays as it was
+                **(
+                    {"extrinsic_rotation": self.inekf.extrinsic_rotation}
+                    if self.inekf.estimates_extrinsic
+                    else {}
+                ),
             },
             # only where it is used: the other estimators' metadata stays as it was
             **(
@@ -349,7 +355,7 @@ def _prepass(data: Mapping[str, Any]) -> PrepassSettings:
 
 def _inekf(data: Mapping[str, Any], gravity: Gravity) -> InekfSettings:
     """The baseline's noise model; its gravity is the observer's (``observer.gravity``)."""
-    check_keys("inekf", data, {"imu", "landmark", "initial_std"})
+    check_keys("inekf", data, {"imu", "landmark", "initial_std", "extrinsic_rotation"})
 
     def numbers(section: str, cls: type[ImuNoise] | type[InitialStd]) -> dict[str, float]:
         raw = mapping(f"inekf.{section}", data.get(section, {}))
@@ -364,6 +370,10 @@ def _inekf(data: Mapping[str, Any], gravity: Gravity) -> InekfSettings:
             ImuNoise(**numbers("imu", ImuNoise)),
             number("inekf.landmark", data.get("landmark", default.landmark)),
             InitialStd(**numbers("initial_std", InitialStd)),
+            number(
+                "inekf.extrinsic_rotation",
+                data.get("extrinsic_rotation", default.extrinsic_rotation),
+            ),
         )
     except ConfigError as err:
         raise ConfigError(f"config key {err}") from err
@@ -423,6 +433,12 @@ def config_from_dict(data: Mapping[str, Any], base: Path | None = None) -> RunCo
                 f"observer, not of {estimator}"
             )
     observer = _observer(raw_observer)
+    inekf = _inekf(mapping("inekf", data.get("inekf", {})), observer.gravity)
+    if gain_mode == "information" and inekf.estimates_extrinsic:
+        raise ConfigError(
+            "config key inekf.extrinsic_rotation: the camera-IMU rotation is estimated by the "
+            "dense filter (estimator: inekf or observer+inekf), not by observer.gains: information"
+        )
     return RunConfig(
         observer=observer,
         initial=_initial(mapping("initial", data.get("initial", {}))),
@@ -436,7 +452,7 @@ def config_from_dict(data: Mapping[str, Any], base: Path | None = None) -> RunCo
         reorder_window=window,
         backend=backend,
         estimator=estimator,
-        inekf=_inekf(mapping("inekf", data.get("inekf", {})), observer.gravity),
+        inekf=inekf,
         smoother=_smoother(data.get("smoother", {})),
         handover=_handover(mapping("handover", data.get("handover", {}))),
         gain_mode=gain_mode,

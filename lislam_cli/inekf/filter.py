@@ -29,8 +29,30 @@ the basis of the new landmark estimates. Landmarks seen for the first time are t
 added at ``p^ = x^ + R^ y`` with ``e_new = xi_x - p^ x xi_R - R^ n`` (their covariance and
 cross terms from it).
 
+The camera-IMU rotation (opt-in, ``InekfSettings.extrinsic_rotation`` > 0). A detection
+arrives in the IMU frame through the configured extrinsic; a constant correction ``C``
+remains: ``y = C^T R^T (p - x) + n`` (the smoother's model ``X^-1 L = C y``), with the
+error ``C = exp(dc) C^`` (about the IMU axes, as the smoother reports it). The
+landmarks are seen from the rotated frame ``D = R C``: ``y = D^T (p - x) + n`` is the
+same right-invariant observation with ``D`` in place of ``R``. So the invariant error is
+taken on ``(D, v, x, p)``, ``D = exp(xi_R) D^`` (``D^ = R^ C^``), and ``C`` enters the
+dynamics as the biases do: ``D' = D (C^T w)x``, ``v' = D C^T a + g`` and, to first
+order, ``C^T w = C^T (w^ - zeta_g) ~ C^^T (w^ - zeta_g + w^ x dc)`` (likewise ``a``):
+``dc`` is a bias error ``zeta_g = -w^ x dc``, ``zeta_a = -a^ x dc``, i.e. the columns
+``B_c = -B_g w^x - B_a a^x`` of the bias input (``w^ = gyro - b^_g``, ``a^ = accel -
+b^_a``), constant in propagation (no noise: a fixed mount). The innovation
+``z = R^ C^ y - (p^ - x^)``, ``H``, the landmarks' initialisation ``p^ = x^ + R^ C^ y``
+and the noise ``R^ C^ N C^T R^T`` are the plain filter's with ``D^`` (``H`` has no
+``dc`` column: ``dc`` is seen through the IMU); the retraction is ``D^ <- exp(d_R) D^``,
+``C^ <- exp(d_c) C^``, i.e. ``R^ <- exp(d_R) R^ exp(-d_c)``. (A first form with the
+error on ``R`` and ``dc`` in ``H``, ``(p^ - x^) x R^ dc``, was consistent to first order
+but overconfident: on a 10-s figure eight with 1 cm detection noise and no rotation it
+reported 0.08 deg standard deviations around a 0.5 deg error.) The robot block is then
+18 rows (``dc`` after the biases) whose last three are constant.
+
 Row layout of ``P``: ``xi_R`` 0:3, ``xi_v`` 3:6, ``xi_x`` 6:9, ``zeta_g`` 9:12,
-``zeta_a`` 12:15, landmark ``j`` 15+3j : 18+3j.
+``zeta_a`` 12:15; with the rotation estimated ``dc`` 15:18; then landmark ``j`` at
+``base + 3j`` (``base`` = 15, or 18 with ``dc``: :attr:`InekfState.base`).
 """
 
 from __future__ import annotations
@@ -48,6 +70,7 @@ from lislam_cli.observer.gains import ROS_GRAVITY, Gravity
 from lislam_cli.observer.reference import held_flow, require_unique_ids
 
 __all__ = [
+    "EXTRINSIC",
     "ROBOT",
     "HandoverSettings",
     "ImuNoise",
@@ -68,6 +91,7 @@ Array = NDArray[np.float64]
 IdArray = NDArray[np.int64]
 
 ROBOT = 15  # rows of the robot block: attitude, velocity, position, gyro and accel bias
+EXTRINSIC = 3  # rows of the camera-IMU rotation's error dc (ROBOT:ROBOT + 3) when estimated
 
 
 def _positive(owner: str, values: dict[str, float]) -> None:
@@ -142,9 +166,19 @@ class InekfSettings:
     imu: ImuNoise = field(default_factory=ImuNoise)
     landmark: float = 0.01  # [m] landmark measurement noise, standard deviation per axis
     initial_std: InitialStd = field(default_factory=InitialStd)
+    #: [rad] prior standard deviation of the camera-IMU rotation correction; 0: not estimated
+    extrinsic_rotation: float = 0.0
 
     def __post_init__(self) -> None:
         _positive("inekf", {"landmark": self.landmark})
+        e = self.extrinsic_rotation
+        if isinstance(e, bool) or not (math.isfinite(e) and e >= 0.0):
+            raise ConfigError(f"inekf.extrinsic_rotation must be a finite number >= 0, got {e!r}")
+
+    @property
+    def estimates_extrinsic(self) -> bool:
+        """Whether the camera-IMU rotation is a state (``extrinsic_rotation`` > 0)."""
+        return self.extrinsic_rotation > 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,7 +186,8 @@ class InekfState:
     """The estimate ``(X^, b^)`` and the covariance ``P`` of ``e`` (module docstring).
 
     ``ids[j]`` is the landmark of row ``j`` of ``p`` (``(n, 3)``, world frame), in the
-    order of discovery; ``P`` is ``(15 + 3n, 15 + 3n)``.
+    order of discovery; ``P`` is ``(base + 3n, base + 3n)``. ``C`` is the camera-IMU
+    rotation estimate ``C^`` when it is estimated (``P`` rows 15:18), else None.
     """
 
     stamp_ns: int
@@ -164,6 +199,12 @@ class InekfState:
     ids: IdArray
     p: Array
     P: Array
+    C: Array | None = None
+
+    @property
+    def base(self) -> int:
+        """The row of ``P`` where the landmarks start (15, or 18 with ``C``)."""
+        return ROBOT if self.C is None else ROBOT + EXTRINSIC
 
     def landmark_index(self) -> dict[int, int]:
         """Map from landmark id to its row in ``p``."""
@@ -190,9 +231,14 @@ def initial_state(
     b_g: Array | None = None,
     b_a: Array | None = None,
 ) -> InekfState:
-    """The estimate without landmarks and ``P = diag(initial_std^2)``."""
+    """The estimate without landmarks and ``P = diag(initial_std^2)`` (and
+    ``extrinsic_rotation^2`` on ``dc``, ``C^ = I``, when it is estimated)."""
     s = settings.initial_std
     std = np.repeat([s.attitude, s.velocity, s.position, s.gyro_bias, s.accel_bias], 3)
+    C = None
+    if settings.estimates_extrinsic:
+        std = np.concatenate([std, np.full(EXTRINSIC, settings.extrinsic_rotation)])
+        C = np.eye(3)
 
     def vec(a: Array | None) -> Array:
         return np.zeros(3) if a is None else np.array(a, dtype=np.float64).reshape(3)
@@ -207,6 +253,7 @@ def initial_state(
         ids=np.zeros(0, dtype=np.int64),
         p=np.zeros((0, 3)),
         P=np.diag(std * std),
+        C=C,
     )
 
 
@@ -230,19 +277,32 @@ def _bias_input(R: Array, v: Array, x: Array) -> Array:
     return B
 
 
-def transition(
-    R0: Array, v0: Array, x0: Array, R1: Array, v1: Array, x1: Array, h: float, g: Array
-) -> Array:
-    """The robot block ``Phi`` (15x15) of one IMU interval of length ``h`` from the
-    estimate ``(R0, v0, x0)`` to ``(R1, v1, x1)``.
+def _extrinsic_input(B: Array, w: Array, a: Array) -> Array:
+    """``B_c = -B_g w^x - B_a a^x`` (9x3): how ``dc`` drives the navigation errors."""
+    out: Array = -(B[:, 0:3] @ so3.hat(w)) - B[:, 3:6] @ so3.hat(a)
+    return out
 
-    Navigation part exact (``exp(A_nn h)``); bias columns
+
+def transition(
+    R0: Array, v0: Array, x0: Array, R1: Array, v1: Array, x1: Array, h: float, g: Array,
+    wa: tuple[Array, Array] | None = None,
+) -> Array:  # fmt: skip
+    """The robot block ``Phi`` (15x15) of one IMU interval of length ``h`` from the
+    estimate ``(R0, v0, x0)`` to ``(R1, v1, x1)``; with ``wa`` (the held rate and
+    acceleration, bias-corrected) 18x18, the last three columns those of ``dc``.
+
+    Navigation part exact (``exp(A_nn h)``); bias (and ``dc``) columns
     ``int_0^h exp(A_nn (h - s)) B(s) ds`` by the trapezoidal rule (second order in ``h``).
     """
     N = _nav_flow(h, g)
-    Phi = np.eye(ROBOT)
+    B0, B1 = _bias_input(R0, v0, x0), _bias_input(R1, v1, x1)
+    Phi = np.eye(ROBOT if wa is None else ROBOT + EXTRINSIC)
     Phi[0:9, 0:9] = N
-    Phi[0:9, 9:15] = 0.5 * h * (N @ _bias_input(R0, v0, x0) + _bias_input(R1, v1, x1))
+    Phi[0:9, 9:15] = 0.5 * h * (N @ B0 + B1)
+    if wa is not None:
+        w, a = wa
+        Bc0, Bc1 = _extrinsic_input(B0, w, a), _extrinsic_input(B1, w, a)
+        Phi[0:9, ROBOT : ROBOT + EXTRINSIC] = 0.5 * h * (N @ Bc0 + Bc1)
     return Phi
 
 
@@ -274,17 +334,17 @@ class _Nav(Protocol):
 
 
 def flow(
-    state: _Nav, gyro: Array, accel: Array, h: float, g: Array
+    state: _Nav, gyro: Array, accel: Array, h: float, g: Array, extrinsic: bool = False
 ) -> tuple[Array, Array, Array, Array]:
     """The mean after ``h`` seconds of the held input (``R+ = R exp(w h)``,
     ``v+ = v + R Gamma1(w h) a h + g h``, ``x+ = x + v h + R Gamma2(w h) a h^2 + g h^2/2``
     with ``w = gyro - b_g``, ``a = accel - b_a``) and the robot block ``Phi`` of the
-    interval."""
+    interval (18x18 with the ``extrinsic`` rotation's columns)."""
     w = np.asarray(gyro, dtype=np.float64) - state.b_g
     a = np.asarray(accel, dtype=np.float64) - state.b_a
     R, v, x = state.R, state.v, state.x
     R1, v1, x1 = held_flow(R, v, x, w, a, h, g)
-    return R1, v1, x1, transition(R, v, x, R1, v1, x1, h, g)
+    return R1, v1, x1, transition(R, v, x, R1, v1, x1, h, g, (w, a) if extrinsic else None)
 
 
 def propagate(
@@ -294,21 +354,26 @@ def propagate(
 
     Mean: the exact flow ``R+ = R exp(w h)``, ``v+ = v + R Gamma1(w h) a h + g h``,
     ``x+ = x + v h + R Gamma2(w h) a h^2 + g h^2/2`` with ``w = gyro - b_g``,
-    ``a = accel - b_a``. Covariance: ``P_rr <- Phi (P_rr + Q) Phi^T``, ``P_rl <- Phi P_rl``;
-    the landmark block is unchanged.
+    ``a = accel - b_a``. Covariance: ``P_rr <- Phi (P_rr + Q) Phi^T``, ``P_rl <- Phi P_rl``
+    (``r``: the robot rows, ``dc``'s included when it is estimated); the landmark block is
+    unchanged.
     """
     if stamp_ns < state.stamp_ns:
         raise ObserverError(f"cannot propagate backwards from {state.stamp_ns} ns to {stamp_ns} ns")
     h = (stamp_ns - state.stamp_ns) * 1e-9
     if h == 0.0:
         return state
-    R1, v1, x1, Phi = flow(state, gyro, accel, h, settings.gravity.vector)
+    ext = state.C is not None
+    R1, v1, x1, Phi = flow(state, gyro, accel, h, settings.gravity.vector, ext)
     P = state.P.copy()
-    r = slice(0, ROBOT)
+    nr = state.base
+    r = slice(0, nr)
     Q = process_noise(state.v, state.x, h, settings.imu)
+    if ext:
+        Q = np.pad(Q, (0, EXTRINSIC))
     P[r, r] = _symmetric(Phi @ (P[r, r] + Q) @ Phi.T)
-    P[r, ROBOT:] = Phi @ P[r, ROBOT:]
-    P[ROBOT:, r] = P[r, ROBOT:].T
+    P[r, nr:] = Phi @ P[r, nr:]
+    P[nr:, r] = P[r, nr:].T
     return replace(state, stamp_ns=stamp_ns, R=R1, v=v1, x=x1, P=P)
 
 
@@ -318,8 +383,9 @@ def _symmetric(M: Array) -> Array:
 
 
 def _observation(state: InekfState, rows: list[int], y: Array) -> tuple[Array, Array]:
-    """Stacked innovation ``z`` (3m) and ``H`` (3m x dim) of the known landmarks."""
-    m, dim = len(rows), state.P.shape[0]
+    """Stacked innovation ``z`` (3m) and ``H`` (3m x dim) of the known landmarks (``y``
+    already rotated by ``C^`` when it is estimated)."""
+    m, dim, base = len(rows), state.P.shape[0], state.base
     z = np.empty(3 * m)
     H = np.zeros((3 * m, dim))
     for j, i in enumerate(rows):
@@ -327,7 +393,7 @@ def _observation(state: InekfState, rows: list[int], y: Array) -> tuple[Array, A
         z[s] = state.R @ y[j] - (state.p[i] - state.x)
         H[s, 0:3] = so3.hat(state.p[i])
         H[s, 6:9] = -np.eye(3)
-        H[s, ROBOT + 3 * i : ROBOT + 3 * i + 3] = np.eye(3)
+        H[s, base + 3 * i : base + 3 * i + 3] = np.eye(3)
     return z, H
 
 
@@ -362,24 +428,29 @@ def _update(
     # retraction X^ <- exp(delta_xi) X^, with delta_xi_p = delta_e + p^ x delta_R
     dR = delta[0:3]
     Q, J = so3.exp(dR), so3.gamma1(dR)
-    n = len(state.ids)
-    de = delta[ROBOT:].reshape(n, 3)
+    n, base = len(state.ids), state.base
+    de = delta[base:].reshape(n, 3)
     dxi = de + np.cross(state.p, dR)  # p^_i x delta_R
     p_new = state.p @ Q.T + dxi @ J.T
     # e_i = p_i - p^_i changes with p^_i: e_new = e + (p^ - p^+) x xi_R
     M = np.eye(P.shape[0])
     for i in range(n):
-        M[ROBOT + 3 * i : ROBOT + 3 * i + 3, 0:3] = so3.hat(state.p[i] - p_new[i])
+        M[base + 3 * i : base + 3 * i + 3, 0:3] = so3.hat(state.p[i] - p_new[i])
     P_new = M @ P_new @ M.T
+    R, C = Q @ state.R, None
+    if state.C is not None:  # D^ <- Q D^, C^ <- exp(d_c) C^: R^ <- Q R^ exp(-d_c)
+        dc = delta[ROBOT : ROBOT + EXTRINSIC]
+        R, C = R @ so3.exp(-dc), so3.exp(dc) @ state.C
     return replace(
         state,
-        R=Q @ state.R,
+        R=R,
         v=Q @ state.v + J @ delta[3:6],
         x=Q @ state.x + J @ delta[6:9],
         b_g=state.b_g + delta[9:12],
         b_a=state.b_a + delta[12:15],
         p=p_new,
         P=_symmetric(P_new),
+        C=C,
     )
 
 
@@ -387,8 +458,9 @@ def _augment(
     state: InekfState, ids: IdArray, y: Array, sigma: float, cov: Array | None = None
 ) -> InekfState:
     """Add landmarks at ``p^ = x^ + R^ y``: ``e_new = F e - R^ n`` with
-    ``F = [-p^ x, 0, I, 0, 0, 0..]``, so ``P_new,: = F P`` and ``P_new,new = F P F^T +
-    sigma^2 I`` (``+ R^ C_j R^^T`` per landmark with covariances)."""
+    ``F = [-p^ x, 0, I, 0, 0, 0..]`` (``y`` already rotated by ``C^``), so ``P_new,: = F P``
+    and ``P_new,new = F P F^T + sigma^2 I`` (``+ R^ C_j R^^T`` per landmark with
+    covariances)."""
     P = state.P
     dim, k = P.shape[0], len(ids)
     p_new = state.x + y @ state.R.T
@@ -413,6 +485,13 @@ def _augment(
     )
 
 
+def _rotated(C: Array | None, y: Array, cov: Array | None) -> tuple[Array, Array | None]:
+    """``C^ y`` and ``C^ cov C^T`` (unchanged when the rotation is not estimated)."""
+    if C is None:
+        return y, cov
+    return y @ C.T, None if cov is None else np.einsum("ab,jbc,dc->jad", C, cov, C)
+
+
 def correct(
     state: InekfState,
     ids: IdArray,
@@ -422,7 +501,8 @@ def correct(
 ) -> tuple[InekfState, InekfCorrection]:
     """One landmark frame (``positions[j]`` of ``ids[j]`` in the body frame, with
     body-frame ``covariances`` (m, 3, 3) or the constant ``settings.landmark``): the
-    stacked update with the known landmarks, then the new ones added."""
+    stacked update with the known landmarks, then the new ones added (each with the
+    camera-IMU rotation ``C^`` of that moment, when it is estimated)."""
     ids = np.asarray(ids, dtype=np.int64).reshape(-1)
     m = len(ids)
     require_unique_ids(ids.tolist())
@@ -433,10 +513,12 @@ def correct(
     rows = [known[int(ids[j])] for j in old]
     innovations = np.zeros((len(old), 3))
     if old:
-        innovations = (y[old] @ state.R.T) - (state.p[rows] - state.x)
-        c_old = None if covariances is None else covariances[old]
-        state = _update(state, rows, y[old], settings.landmark, c_old)
+        y_old, c_old = _rotated(state.C, y[old], None if covariances is None else covariances[old])
+        innovations = (y_old @ state.R.T) - (state.p[rows] - state.x)
+        state = _update(state, rows, y_old, settings.landmark, c_old)
     if fresh:
-        c_new = None if covariances is None else covariances[fresh]
-        state = _augment(state, ids[fresh], y[fresh], settings.landmark, c_new)
+        y_new, c_new = _rotated(
+            state.C, y[fresh], None if covariances is None else covariances[fresh]
+        )
+        state = _augment(state, ids[fresh], y_new, settings.landmark, c_new)
     return state, InekfCorrection(state.stamp_ns, ids[old], innovations, ids[fresh])
