@@ -232,8 +232,8 @@ def _bias(data: Mapping[str, Any]) -> BiasSettings:
     if "rot_after" in data:
         raise ConfigError(
             "config key observer.bias.rot_after was removed: the k_rot step now runs from the "
-            "first frame that updates the biases (as rot_after: 0 did); its delay was not "
-            "needed on the development set (docs/robustness.md)"
+            "first frame that updates the biases (as rot_after: 0 did); its 5 s delay changed "
+            "the ATE by less than 10 % on 21 of 24 development-set runs (docs/robustness.md)"
         )
     names = tuple(f.name for f in dataclasses.fields(BiasSettings))
     values = _fractions_and_rates("observer.bias", data, names, DEFAULT_BIAS, ("decay_floor",))
