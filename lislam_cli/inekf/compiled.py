@@ -110,22 +110,24 @@ def _transition(
     B1 = np.empty((9, 6))
     _bias_input(R0, v0, x0, B0)
     _bias_input(R1, v1, x1, B1)
-    for a in range(9):
-        for c in range(6):
-            s = B1[a, c]
-            for k in range(9):
-                s += Phi[a, k] * B0[k, c]
-            Phi[a, 9 + c] = 0.5 * h * s
+    _input_columns(Phi, B0, B1, 9, h)
     if nr > ROBOT:
         C0, C1 = np.empty((9, 3)), np.empty((9, 3))
         _extrinsic_input(B0, wh, ah, C0)
         _extrinsic_input(B1, wh, ah, C1)
-        for r in range(9):
-            for c in range(3):
-                s = C1[r, c]
-                for k in range(9):
-                    s += Phi[r, k] * C0[k, c]
-                Phi[r, ROBOT + c] = 0.5 * h * s
+        _input_columns(Phi, C0, C1, ROBOT, h)
+
+
+@jit
+def _input_columns(Phi: Array, A0: Array, A1: Array, col: int, h: float) -> None:
+    """The trapezoid of an input's columns into ``Phi[:9, col:]``: ``h/2 (A1 + Phi_nav A0)``
+    (``A0``, ``A1``: the input matrix at the interval's two ends)."""
+    for r in range(9):
+        for c in range(A0.shape[1]):
+            s = A1[r, c]
+            for k in range(9):
+                s += Phi[r, k] * A0[k, c]
+            Phi[r, col + c] = 0.5 * h * s
 
 
 @jit

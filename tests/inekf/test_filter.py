@@ -27,7 +27,9 @@ LANDMARKS = np.array(
 
 
 def _run(
-    events: list[ImuSample | LandmarkFrame], state: reference.InekfState
+    events: list[ImuSample | LandmarkFrame],
+    state: reference.InekfState,
+    settings: reference.InekfSettings = SETTINGS,
 ) -> list[reference.InekfState]:
     """The filter over the events (held input); the state after every frame."""
     held: ImuSample | None = None
@@ -35,12 +37,12 @@ def _run(
     for e in events:
         if isinstance(e, ImuSample):
             if held is not None:
-                state = reference.propagate(state, held.gyro, held.accel, e.stamp_ns, SETTINGS)
+                state = reference.propagate(state, held.gyro, held.accel, e.stamp_ns, settings)
             held = e
         else:
             assert held is not None
-            state = reference.propagate(state, held.gyro, held.accel, e.stamp_ns, SETTINGS)
-            state, _ = reference.correct(state, e.ids, e.positions, SETTINGS)
+            state = reference.propagate(state, held.gyro, held.accel, e.stamp_ns, settings)
+            state, _ = reference.correct(state, e.ids, e.positions, settings)
             after.append(state)
     return after
 
@@ -222,17 +224,7 @@ def test_a_vanishing_extrinsic_prior_is_the_plain_filter() -> None:
     start = events[0].stamp_ns
     plain = _run(events, reference.initial_state(start, SETTINGS))
     tiny = dataclasses.replace(SETTINGS, extrinsic_rotation=1e-12)
-    held: ImuSample | None = None
-    state = reference.initial_state(start, tiny)
-    for e in events:
-        if isinstance(e, ImuSample):
-            if held is not None:
-                state = reference.propagate(state, held.gyro, held.accel, e.stamp_ns, tiny)
-            held = e
-        else:
-            assert held is not None
-            state = reference.propagate(state, held.gyro, held.accel, e.stamp_ns, tiny)
-            state, _ = reference.correct(state, e.ids, e.positions, tiny)
+    state = _run(events, reference.initial_state(start, tiny), tiny)[-1]
     a = plain[-1]
     assert state.C is not None
     assert state.base == 18
