@@ -135,8 +135,14 @@ def test_devset_runs_and_caches_its_logs(tmp_path: Path) -> None:
             "--duration", "12", "--realdata", str(tmp_path / "no")]  # fmt: skip
     first = subprocess.run(args, capture_output=True, text=True, timeout=600, check=False)
     assert first.returncode == 0, first.stderr[-2000:]
-    rows = [line for line in first.stdout.splitlines() if line.startswith("| rotation-5deg")]
+    table, _, targets = first.stdout.partition("\nTargets (issue 15 item 5) against inekf:")
+    rows = [line for line in table.splitlines() if line.startswith("| rotation-5deg")]
     assert [row.split(" | ")[1] for row in sorted(rows)] == ["identity", "truth"]
+    rows = [line for line in targets.splitlines() if line.startswith("| rotation-5deg")]
+    assert sorted(row.split(" | ")[1:3] for row in rows) == [
+        ["identity", "observer"],
+        ["truth", "observer"],
+    ]  # the observer's targets against the baseline, a row per start
     (log,) = (tmp_path / "logs").glob("*.mcap")
     built = log.stat().st_mtime_ns
     again = subprocess.run(args, capture_output=True, text=True, timeout=600, check=False)
