@@ -22,16 +22,18 @@ TILT_RATIO = 1.2  # of the baseline's tilt
 ATE_RATIO = 1.0 / 3.0  # of the baseline's ATE, "where the data allow" (reported, not required)
 
 
+def _num(r: dict[str, Any], key: str) -> float:
+    """A score of run ``r``, NaN when it failed or lacks it."""
+    value = r.get(key)
+    return float(value) if "error" not in r and value is not None else math.nan
+
+
 def targets(mine: dict[str, Any], base: dict[str, Any]) -> dict[str, bool | None]:
     """Issue 16 item 5's targets of one smoothed run against the baseline's run of the same
     log and start (``None``: cannot be judged, e.g. no map or a failed baseline)."""
 
-    def num(r: dict[str, Any], key: str) -> float:
-        value = r.get(key)
-        return float(value) if "error" not in r and value is not None else math.nan
-
-    ate, tilt, map_error = num(mine, "ate_4dof"), num(mine, "tilt_deg"), num(mine, "map_error")
-    b_ate, b_tilt = num(base, "ate_4dof"), num(base, "tilt_deg")
+    ate, tilt, map_error = _num(mine, "ate_4dof"), _num(mine, "tilt_deg"), _num(mine, "map_error")
+    b_ate, b_tilt = _num(base, "ate_4dof"), _num(base, "tilt_deg")
 
     def check(value: float, bound: float) -> bool | None:
         if not math.isfinite(bound):
@@ -118,11 +120,6 @@ ROTATION_ATE_MAX = 0.1  # [m] with the camera-IMU rotation error
 OBSERVER_CHECKS = ("finite", "ate_1.5x", "tilt", "velocity", "rest", "moved", "case")
 
 
-def _num(r: dict[str, Any], key: str) -> float:
-    value = r.get(key)
-    return float(value) if "error" not in r and value is not None else math.nan
-
-
 def observer_targets(
     mine: dict[str, Any], base: dict[str, Any], case: str
 ) -> dict[str, bool | None]:
@@ -176,27 +173,27 @@ def observer_targets_table(rows: list[dict[str, Any]], baseline: str) -> str:
         base = index.get((case, start, baseline), {"error": "no run", "finite": None})
         ok = observer_targets(r, base, case)
         ratio = badness(r) / badness(base) if "error" not in base else math.nan
-        lines.append((ratio, case, start, e, r, base, ok))
+        every = all(ok[k] is not False for k in OBSERVER_CHECKS)
+        lines.append((ratio, case, start, e, r, base, ok, every))
     head = ["log", "start", "column", "tilt / vel / ATE", f"{baseline}: tilt / vel / ATE"]
     head += ["ATE ratio", "rest [cm/min]", "map moved [cm]", "finite", "ATE <= 1.5x"]
     head += ["tilt <=", "vel <=", "rest < 1", "moved < 2", "fast / rotation", "all"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
-    def worst(x: tuple[Any, ...]) -> float:
-        return (
-            -math.inf if not math.isfinite(badness(x[4])) else -(x[0] if x[0] == x[0] else math.inf)
-        )
+    def worst(x: tuple[Any, ...]) -> float:  # failed runs, then no ratio, then the ratio
+        if not math.isfinite(badness(x[4])):
+            return -math.inf
+        return -math.inf if math.isnan(x[0]) else -float(x[0])
 
-    for ratio, case, start, e, r, base, ok in sorted(lines, key=worst):
-        every = all(ok[k] is not False for k in OBSERVER_CHECKS)
+    for ratio, case, start, e, r, base, ok, every in sorted(lines, key=worst):
         cells = [case, start, e, cell(r), cell(base)]
         cells += ["-" if not math.isfinite(ratio) else f"{ratio:.2f}"]
         cells += [extra(r, "rest_drift", 100.0), extra(r, "map_movement", 100.0)]
         cells += [_mark(ok[k]) for k in OBSERVER_CHECKS] + ["yes" if every else "**no**"]
         out.append("| " + " | ".join(cells) + " |")
-    counts = {}
-    for *_, e, _r, _b, ok in lines:
+    counts: dict[str, tuple[int, int]] = {}
+    for *_, e, _r, _b, _ok, every in lines:
         met, n = counts.get(e, (0, 0))
-        counts[e] = (met + all(ok[k] is not False for k in OBSERVER_CHECKS), n + 1)
+        counts[e] = (met + every, n + 1)
     summary = "; ".join(f"{e} {met}/{n}" for e, (met, n) in counts.items())
     return "\n".join([*out, "", f"Every target met: {summary} runs."])

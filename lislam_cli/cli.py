@@ -63,12 +63,6 @@ EXIT_USAGE = 2
 EXIT_LOG = 3
 EXIT_OUTPUT = 4
 EXIT_PARTIAL = 5
-#: ``lislam run``'s note when the default smoother is off because gtsam is missing.
-NO_SMOOTHER = (
-    "note: the smoother is not installed (pip install '.[smooth]': gtsam), so only the "
-    "observer's estimate is written; on every log of the development set the smoother's "
-    "position is 3x or more as accurate (docs/robustness.md)"
-)
 EXIT_SOME_FAILED = 6
 EXIT_INTERNAL = 70
 EXIT_INTERRUPTED = 130
@@ -83,6 +77,13 @@ EXIT_CODES = {
     EXIT_INTERNAL: "internal error (a bug)",
     EXIT_INTERRUPTED: "interrupted (Ctrl-C); nothing written",
 }
+
+#: ``lislam run``'s note when the default smoother is off because gtsam is missing.
+NO_SMOOTHER = (
+    "note: the smoother is not installed (pip install '.[smooth]': gtsam), so only the "
+    "observer's estimate is written; on every log of the development set the smoother's "
+    "position is 3x or more as accurate (docs/robustness.md)"
+)
 
 app = typer.Typer(
     rich_markup_mode=None,  # help texts hold units like [s] and [rad/s], not markup

@@ -370,14 +370,14 @@ class HandoverBlockEstimator:
         """The filter's start: the observer's estimate, the hand-over covariance."""
         hd, std = self.handover, self.inekf_settings.initial_std
         robot = np.array([hd.attitude, hd.velocity, hd.position, std.gyro_bias, std.accel_bias])
-        ext = self.inekf_settings.extrinsic_rotation
-        extrinsic = np.full(3, ext**2) if ext > 0.0 else np.zeros(0)
+        ext = self.inekf_settings.estimates_extrinsic  # then dc's rows follow the biases
+        extrinsic = np.full(3 if ext else 0, self.inekf_settings.extrinsic_rotation**2)
         diag = np.concatenate(
             [np.repeat(robot**2, 3), extrinsic, np.full(3 * len(s.ids), hd.landmark**2)]
         )
         state = InekfState(
             s.stamp_ns, s.R.copy(), s.v.copy(), s.x.copy(), s.b_g.copy(), s.b_a.copy(),
-            s.ids.copy(), s.p.copy(), np.diag(diag), np.eye(3) if ext > 0.0 else None,
+            s.ids.copy(), s.p.copy(), np.diag(diag), np.eye(3) if ext else None,
         )  # fmt: skip
         return InekfStart(state, held.copy(), last, s.elapsed)
 
