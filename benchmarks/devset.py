@@ -69,6 +69,7 @@ from devtargets import (
     badness,
     cell,
     extra,
+    map_cell,
     observer_targets_table,
     targets_table,
 )
@@ -110,10 +111,16 @@ class Case:
     holdout: bool = False
 
 
-def _sim_case(name: str, duration: float | None, holdout: bool = False) -> Case:
-    sc = dev_case(name, 0, duration)
+def _sim_case(name: str, duration: float | None, holdout: bool = False, seed: int = 0) -> Case:
+    sc = dev_case(name, seed, duration)
     blackout = sc.blackouts[0] if sc.blackouts else None
-    return Case(name, lambda: simulate_dev(sc), repr(sc), blackout=blackout, holdout=holdout)
+    label = _seeded(name, seed)
+    return Case(label, lambda: simulate_dev(sc), repr(sc), blackout=blackout, holdout=holdout)
+
+
+def _seeded(name: str, seed: int) -> str:
+    """A case's name with another seed than the development set's (``-sN``)."""
+    return name if seed == 0 else f"{name}-s{seed}"
 
 
 def _euroc_case(name: str, folder: Path, camera: Path, **changes: Any) -> Case:
@@ -131,26 +138,42 @@ def _rotation_5deg() -> tuple[float, float, float]:
     return x, y, z
 
 
-def cases(realdata: Path | None, holdout: bool, duration: float | None) -> list[Case]:
-    """The development set (``holdout``: with the cases kept aside)."""
-    out = [_sim_case(name, duration) for name in CASES]
+def cases(
+    realdata: Path | None, holdout: bool, duration: float | None, seed: int = 0
+) -> list[Case]:
+    """The development set (``holdout``: with the cases kept aside).
+
+    ``seed`` draws every simulated case's noise, biases and landmarks, and every real
+    recording's landmark layout and detection noise, anew (names end in ``-sN``): the
+    same kinds of log, none of them the ones the defaults were developed on.
+    """
+    out = [_sim_case(name, duration, seed=seed) for name in CASES]
     if realdata is not None:
         v102 = realdata / "euroc_v1_02_medium"
         cam = v102 / "cam0_sensor.yaml"
         rot5 = _rotation_5deg()
         out += [
-            _euroc_case("euroc-v102", v102, cam),
-            _euroc_case("euroc-v102-rotation-5deg", v102, cam, rotation_error=rot5),
-            _euroc_case("euroc-v102-blackout", v102, cam, blackouts=((15.0, 25.0),)),
+            _euroc_case(_seeded("euroc-v102", seed), v102, cam, seed=seed),
+            _euroc_case(
+                _seeded("euroc-v102-rotation-5deg", seed), v102, cam, rotation_error=rot5, seed=seed
+            ),
+            _euroc_case(
+                _seeded("euroc-v102-blackout", seed),
+                v102,
+                cam,
+                blackouts=((15.0, 25.0),),
+                seed=seed,
+            ),
         ]
         broad = realdata / "broad"
         for trial in ("03", "05", "09", "15"):
             folder = broad / f"broad_{trial}"
             if (folder / "imu0.csv").is_file():
-                out.append(_euroc_case(f"broad-{trial}", folder, broad / "cam0_sensor.yaml"))
+                name = _seeded(f"broad-{trial}", seed)
+                out.append(_euroc_case(name, folder, broad / "cam0_sensor.yaml", seed=seed))
     if holdout:
-        out += [_sim_case(name, duration, holdout=True) for name in HOLDOUT_CASES]
-        out += [_layout(c) for c in out if c.inputs and not c.holdout and c.blackout is None]
+        out += [_sim_case(name, duration, holdout=True, seed=seed) for name in HOLDOUT_CASES]
+        out += [_layout(c, seed) for c in out if c.inputs and not c.holdout and c.blackout is None]
     return out
 
 
@@ -158,12 +181,13 @@ def cases(realdata: Path | None, holdout: bool, duration: float | None) -> list[
 HOLDOUT_LAYOUT = {"seed": 11, "n_landmarks": 25}
 
 
-def _layout(case: Case) -> Case:
-    """``case`` (a real recording) with the held-out landmark layout."""
+def _layout(case: Case, seed: int = 0) -> Case:
+    """``case`` (a real recording) with the held-out landmark layout (seeded ``seed``)."""
     folder, camera = case.inputs[0].parent, case.inputs[2]
-    name = f"{case.name}-layout{HOLDOUT_LAYOUT['seed']}"
-    rot = _rotation_5deg() if case.name.endswith("rotation-5deg") else (0.0, 0.0, 0.0)
-    out = _euroc_case(name, folder, camera, rotation_error=rot, **HOLDOUT_LAYOUT)
+    layout = {**HOLDOUT_LAYOUT, "seed": HOLDOUT_LAYOUT["seed"] + seed}
+    name = f"{case.name}-layout{layout['seed']}"
+    rot = _rotation_5deg() if "rotation-5deg" in case.name else (0.0, 0.0, 0.0)
+    out = _euroc_case(name, folder, camera, rotation_error=rot, **layout)
     return dataclasses.replace(out, holdout=True)
 
 
@@ -372,7 +396,7 @@ def table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
     """
     head = ["log", "start"]
     for e in estimators:
-        head += [f"{e}: tilt / vel / ATE", "map [cm]", "rest [cm/min]", "map moved [cm]"]
+        head += [f"{e}: tilt / vel / ATE", "map / shape [cm]", "rest [cm/min]", "map moved [cm]"]
         head += ["finite"]
     missing: dict[str, Any] = {"error": "no such output", "finite": None, "missing": True}
 
@@ -393,7 +417,7 @@ def table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
                 continue
             cells += [
                 cell(r),
-                extra(r, "map_error", 100.0),
+                map_cell(r),
                 extra(r, "rest_drift", 100.0),
                 extra(r, "map_movement", 100.0),
                 "yes" if r.get("finite") else "**no**",
@@ -417,7 +441,7 @@ def starts_table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
         return ""
     head = ["log", "start", "angle from truth [deg]", "tilt from truth [deg]"]
     for e in estimators:
-        head += [f"{e}: tilt / vel / ATE", "map [cm]"]
+        head += [f"{e}: tilt / vel / ATE", "map / shape [cm]"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     keys = dict.fromkeys((r["case"], r["start"]) for r in drawn)
     for case, start in keys:
@@ -427,7 +451,7 @@ def starts_table(rows: list[dict[str, Any]], estimators: list[str]) -> str:
         for e in estimators:
             r = mine.get(e)
             if r is not None:
-                cells += [cell(r), extra(r, "map_error", 100.0)]
+                cells += [cell(r), map_cell(r)]
                 continue
             base = mine.get(e.removesuffix(SMOOTHED), {})
             if e.endswith(SMOOTHED) and base.get("smoother_converged") is False:
@@ -473,6 +497,7 @@ def main() -> None:
     ap.add_argument("--starts", default="identity,truth", help="identity, truth, random")
     ap.add_argument("--random-starts", type=int, default=3, help="K drawn attitudes (random)")
     ap.add_argument("--seed", type=int, default=0, help="the drawn attitudes' seed (random)")
+    ap.add_argument("--case-seed", type=int, default=0, help="other noise and layouts (-sN)")
     ap.add_argument("--baseline", default="inekf", help="the column the targets compare with")
     ap.add_argument("--rescore", action="store_true", help="score DIR/runs' outputs, run none")
     args = ap.parse_args()
@@ -483,7 +508,7 @@ def main() -> None:
     real = args.realdata if (args.realdata / "euroc_v1_02_medium").is_dir() else None
     if real is None:
         print(f"note: no real data at {args.realdata}; simulated cases only", file=sys.stderr)
-    todo = cases(real, args.holdout, args.duration)
+    todo = cases(real, args.holdout, args.duration, args.case_seed)
     if args.cases:
         wanted = set(args.cases.split(","))
         todo = [c for c in todo if c.name in wanted]

@@ -74,7 +74,7 @@ def targets_table(rows: list[dict[str, Any]], baseline: str) -> str:
         every &= math.isfinite(badness(r)) and badness(r) <= ATE_MAX
         lines.append((ratio, case, start, e, r, base, ok, every))
     head = ["log", "start", "column", "ATE [m]", f"{baseline} ATE", "ratio", "tilt [deg]"]
-    head += [f"{baseline} tilt", "map [cm]", "ATE < base", "<= 2 cm", "map <= 2.5 cm"]
+    head += [f"{baseline} tilt", "map / shape [cm]", "ATE < base", "<= 2 cm", "map <= 2.5 cm"]
     head += ["tilt <= 1.2x", "<= 1/3", "all required"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for ratio, case, start, e, r, base, ok, every in sorted(lines, key=lambda x: -badness(x[4])):
@@ -85,7 +85,7 @@ def targets_table(rows: list[dict[str, Any]], baseline: str) -> str:
         cells = [case, start, e, f(r, "ate_4dof", ".4f"), f(base, "ate_4dof", ".4f")]
         cells += ["-" if math.isnan(ratio) else f"{ratio:.2f}"]
         cells += [f(r, "tilt_deg", ".3f"), f(base, "tilt_deg", ".3f")]
-        cells += [extra(r, "map_error", 100.0)]
+        cells += [map_cell(r)]
         cells += [_mark(ok[k]) for k in ("ate_below_baseline", "ate_2cm", "map_2.5cm")]
         cells += [_mark(ok["tilt_1.2x"]), _mark(ok["ate_third"]), "yes" if every else "**no**"]
         out.append("| " + " | ".join(cells) + " |")
@@ -96,6 +96,11 @@ def targets_table(rows: list[dict[str, Any]], baseline: str) -> str:
 def extra(r: dict[str, Any], key: str, scale: float) -> str:
     value = r.get(key, math.nan)
     return "-" if value is None or not math.isfinite(value) else f"{value * scale:.1f}"
+
+
+def map_cell(r: dict[str, Any]) -> str:
+    """The map error after the path's alignment / after the map's own [cm]."""
+    return f"{extra(r, 'map_error', 100.0)} / {extra(r, 'map_shape', 100.0)}"
 
 
 def badness(r: dict[str, Any]) -> float:

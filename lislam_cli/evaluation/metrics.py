@@ -15,7 +15,10 @@
   ``|R^_i^T (x^_j - x^_i) - R_i^T (x_j - x_i)|`` and rotation
   error the angle of ``(R_i^T R_j)^T (R^_i^T R^_j)``. Invariant under any rigid
   transform of the estimate, so no alignment is needed.
-* Map error: ``|p_i - S(p^_i)|`` of the final estimated map, ids in the true map.
+* Map error: ``|p_i - S(p^_i)|`` of the final estimated map, ids in the true map; and the
+  map's shape: the same after the map's own 4-DoF alignment (the trajectory's yaw is
+  poorly fixed by a path of a few centimetres, and a landmark at range ``r`` moves ``r``
+  times its error).
 * Convergence time: the first time after which an error stays below its threshold
   (``None``: not below at the end). Base-space errors from ``/lislam/errors``, the
   aligned position error from the pairs, the innovation from ``/lislam/innovation``.
@@ -34,8 +37,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lislam_cli.errors import LogError
-from lislam_cli.evaluation.alignment import AlignmentMethod, Similarity, align
-from lislam_cli.evaluation.output import InnovationSeries, Poses, RunData
+from lislam_cli.evaluation.alignment import AlignmentMethod, Similarity, align, align_4dof
+from lislam_cli.evaluation.output import InnovationSeries, LandmarkSet, Poses, RunData
+from lislam_cli.observer.gains import Gravity
 
 __all__ = [
     "Evaluation",
@@ -49,6 +53,7 @@ __all__ = [
     "convergence_time",
     "evaluate",
     "landmark_errors_over_time",
+    "map_shape",
     "pair_poses",
     "rpe_errors",
 ]
@@ -172,6 +177,9 @@ class Evaluation:
     smoothed_ate: dict[AlignmentMethod, Stats] = field(default_factory=dict)
     smoothed_map_error: dict[AlignmentMethod, Stats] = field(default_factory=dict)
     smoothed_alignment: Similarity | None = None  # of ``settings.alignment``
+    # the final maps after their own 4-DoF alignment (None: fewer than 2 landmarks matched)
+    map_shape: Stats | None = None
+    smoothed_map_shape: Stats | None = None
 
     @property
     def alignment(self) -> Similarity | None:
@@ -188,6 +196,7 @@ class Evaluation:
             "ate": {m.value: s.as_dict() for m, s in self.ate.items()},
             "rpe": [r.as_dict() for r in self.rpe],
             "map_error": {m.value: s.as_dict() for m, s in self.map_error.items()},
+            "map_shape": None if self.map_shape is None else self.map_shape.as_dict(),
             "convergence_time": dict(self.convergence),
             "final_errors": dict(self.final),
             "innovation": None if self.innovation is None else self.innovation.as_dict(),
@@ -199,6 +208,9 @@ class Evaluation:
                         "map_error": {
                             m.value: s.as_dict() for m, s in self.smoothed_map_error.items()
                         },
+                        "map_shape": None
+                        if self.smoothed_map_shape is None
+                        else self.smoothed_map_shape.as_dict(),
                     }
                 }
                 if self.smoothed_ate
@@ -403,9 +415,9 @@ def evaluate(run: RunData, settings: EvaluationSettings | None = None) -> Evalua
             notes.append("no estimate within the ground truth's time span: no ATE")
             pairs = None
     align_start: float | None = None
+    final_map = run.estimated_map.final() if run.estimated_map is not None else None
     if pairs is not None:
         alignments, align_start = _alignments(run, pairs, settings, notes)
-        final_map = run.estimated_map.final() if run.estimated_map is not None else None
         for method, s in alignments.items():
             stats = Stats.of(ate_errors(pairs.estimate.x, pairs.truth.x, s))
             if stats is not None:
@@ -439,7 +451,21 @@ def evaluate(run: RunData, settings: EvaluationSettings | None = None) -> Evalua
         smoothed_ate=smoothed_ate,
         smoothed_map_error=smoothed_map,
         smoothed_alignment=smoothed_fits.get(settings.alignment),
+        map_shape=map_shape(final_map, run.true_map, run.info.gravity),
+        smoothed_map_shape=map_shape(run.smoothed_map, run.true_map, run.info.gravity),
     )
+
+
+def map_shape(est: LandmarkSet | None, true: LandmarkSet | None, gravity: Gravity) -> Stats | None:
+    """``|p_i - S(p^_i)|`` with ``S`` the 4-DoF alignment of the map on itself (``None``
+    without a map, a true map or two matched landmarks)."""
+    if est is None or true is None:
+        return None
+    _, p_est, p_true = est.matched(true)
+    if len(p_est) < 2:
+        return None
+    s = align_4dof(p_est, p_true, gravity)
+    return Stats.of(np.linalg.norm(p_true - s.points(p_est), axis=1))
 
 
 def _smoothed(

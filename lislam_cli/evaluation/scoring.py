@@ -18,7 +18,11 @@ Two more for the development set's special cases:
   moved from the last map before the blackout to the final map.
 
 And the **map error** [m]: RMS distance of the final map's landmarks from the true ones
-after the trajectory's 4-DoF alignment (the same rotation and translation as the ATE).
+after the trajectory's 4-DoF alignment (the same rotation and translation as the ATE);
+the **map shape** [m]: the same after the map's own 4-DoF alignment. The first needs
+the path to fix the alignment's yaw: a path that spans a few centimetres (a device
+turned in place) fixes it only to about its position error over its extent, and a
+landmark at range ``r`` then moves ``r`` times that angle (``docs/robustness.md``).
 
 :func:`score_arrays` does the arithmetic on arrays; :func:`score_run` reads a run's output
 (``/lislam/pose``, ``/lislam/odometry``, ``/lislam/landmarks`` and the IMU truth), or its
@@ -74,6 +78,7 @@ class RunScore:
     rest_span: tuple[float, float] | None = None  # [s] after the first estimate
     map_movement: float = math.nan  # [m] RMS after the blackout
     map_error: float = math.nan  # [m] RMS of the final map after the 4-DoF alignment
+    map_shape: float = math.nan  # [m] the same after the map's own 4-DoF alignment
 
 
 def truth_velocity(stamps_ns: IntArray, x: Array) -> tuple[NDArray[np.bool_], Array]:
@@ -182,10 +187,10 @@ def score_arrays(
         moved = tf.rotation @ (x_est[j] - x_est[i]) - (x_true[j] - x_true[i])
         drift = float(np.linalg.norm(moved)) / ((t[j] - t[i]) / 60.0)
         span = (float(t[i]), float(t[j]))
-    map_error = math.nan
+    map_error = map_shape = math.nan
     if maps is not None and len(maps[0]) > 0:
-        err = tf.points(maps[0]) - maps[1]
-        map_error = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+        map_error = _rms(tf.points(maps[0]) - maps[1])
+        map_shape = _rms(align_4dof(maps[0], maps[1], gravity).points(maps[0]) - maps[1])
     return RunScore(
         finite=True,
         tilt_deg=math.degrees(float(np.sqrt(np.mean(tilt**2)))),
@@ -195,7 +200,12 @@ def score_arrays(
         rest_drift=drift,
         rest_span=span,
         map_error=map_error,
+        map_shape=map_shape,
     )
+
+
+def _rms(err: Array) -> float:
+    return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
 
 
 def _body_velocities(path: Path, topic: str = ODOMETRY_TOPIC) -> tuple[IntArray, Array]:

@@ -167,6 +167,9 @@ def _metrics_html(run: RunData, ev: Evaluation) -> str:
         rows += [
             _stats_row("smoother, " + _METHOD_NAMES[m], s) for m, s in ev.smoothed_map_error.items()
         ]
+        for name, shape in ((who, ev.map_shape), ("smoother, ", ev.smoothed_map_shape)):
+            if shape is not None:
+                rows.append(_stats_row(name + "the map aligned on itself (4-DoF)", shape))
         parts += ["<h3>Final map error after alignment [m]</h3>", _table(_STATS_HEAD, rows)]
     if ev.rpe:
         rows = []

@@ -17,9 +17,10 @@ from lislam_cli.evaluation.metrics import (
     ate_errors,
     convergence_time,
     evaluate,
+    map_shape,
     rpe_errors,
 )
-from lislam_cli.evaluation.output import Poses
+from lislam_cli.evaluation.output import LandmarkSet, Poses
 from tests.evalruns import figure8_with_innovation, no_truth_output, paper_output, run_data
 
 
@@ -134,6 +135,8 @@ def test_paper_alignment_agrees_with_4dof_on_the_paper_log() -> None:
     assert np.allclose(four.translation, paper.translation, atol=1e-4)
     for method in (AlignmentMethod.FOUR_DOF, AlignmentMethod.PAPER):
         assert ev.map_error[method].max < 1e-4
+    assert ev.map_shape is not None
+    assert ev.map_shape.max <= ev.map_error[AlignmentMethod.FOUR_DOF].max + 1e-12
     # the paper's estimate starts far off: the convergence times say when it is not
     assert 1.0 < (ev.convergence["reduced_attitude"] or 0.0) < 6.0
     assert ev.final["lyapunov"] < 1e-6
@@ -178,3 +181,23 @@ def test_evaluation_with_innovations() -> None:
     assert "innovation" in ev.convergence
     assert set(ev.ate) == set(AlignmentMethod)
     assert [(r.kind, r.delta) for r in ev.rpe] == [("distance", 1.0), ("time", 1.0)]
+
+
+def test_map_shape_is_the_map_aligned_on_itself() -> None:
+    """A map turned and shifted as a whole has no shape error; a moved landmark has."""
+    ids = np.array([1, 2, 3, 4], dtype=np.int64)
+    true = np.array([[0.0, 3.0, 1.0], [5.0, -1.0, 2.0], [2.0, 2.0, 0.0], [-3.0, 0.0, 1.0]])
+    turn = so3.exp(np.array([0.0, 0.0, 0.4]))
+    gravity = run_data(paper_output()).info.gravity
+    truth = LandmarkSet(ids, true)
+    whole = LandmarkSet(ids, true @ turn.T + [1.0, -2.0, 0.5])
+    shape = map_shape(whole, truth, gravity)
+    assert shape is not None
+    assert shape.max < 1e-12
+    moved = true.copy()
+    moved[0, 2] += 0.1  # vertically: no rotation about gravity can take it back
+    shape = map_shape(LandmarkSet(ids, moved), truth, gravity)
+    assert shape is not None
+    assert shape.max > 0.05
+    assert map_shape(LandmarkSet(ids[:1], true[:1]), truth, gravity) is None
+    assert map_shape(None, truth, gravity) is None

@@ -70,6 +70,20 @@ def test_map_error_after_the_trajectory_alignment() -> None:
     assert s.ate_4dof == pytest.approx(0.0, abs=1e-9)
     assert s.map_error == pytest.approx(0.03, abs=1e-9)
     assert math.isnan(score_arrays(t, R, x, v, R, x, v, ROS_GRAVITY).map_error)
+    assert s.map_shape <= s.map_error
+
+
+def test_map_shape_after_the_maps_own_alignment() -> None:
+    """A map turned 2 degrees about gravity from the path's alignment: its error after the
+    path's alignment is the turn at its range, its shape error none."""
+    t, x, v = _line()
+    R = np.tile(np.eye(3), (len(t), 1, 1))
+    true_map = np.array([[0.0, 3.0, 1.0], [5.0, -1.0, 2.0], [2.0, 2.0, 0.0], [-3.0, 0.0, 1.0]])
+    turn = so3.exp(np.array([0.0, 0.0, math.radians(2.0)]))
+    est_map = true_map @ turn.T + np.array([0.1, 0.0, 0.0])
+    s = score_arrays(t, R, x, v, R, x, v, ROS_GRAVITY, after=0.0, maps=(est_map, true_map))
+    assert s.map_error > 0.1
+    assert s.map_shape == pytest.approx(0.0, abs=1e-9)
 
 
 def test_tilt_ignores_yaw_and_body_velocity_uses_the_true_attitude() -> None:
