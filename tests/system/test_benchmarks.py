@@ -276,14 +276,16 @@ def test_devset_draws_start_attitudes() -> None:
         {"case": "a", "start": "random0", "estimator": "default", "finite": True,
          "tilt_deg": 2.0, "body_velocity": 0.1, "ate_4dof": 0.3, "map_error": 0.5, **info},
         {"case": "a", "start": "random0", "estimator": "default+smoothed", "finite": True,
-         "tilt_deg": 0.2, "body_velocity": 0.01, "ate_4dof": 0.004, "map_error": 0.006, **info},
+         "tilt_deg": 0.2, "body_velocity": 0.01, "ate_4dof": 0.004, "map_error": 0.006,
+         "map_shape": 0.005, **info},
         {"case": "a", "start": "identity", "estimator": "default", "finite": True,
          "tilt_deg": 2.0, "body_velocity": 0.1, "ate_4dof": 0.3, "map_error": 0.5},
     ]  # fmt: skip
     text = devset.starts_table(rows, ["default", "default+smoothed"])
     (line,) = [line for line in text.splitlines() if line.startswith("| a")]
     assert line.startswith("| a | random0 | 179.0 | 179.0 |")
-    assert "0.20° / 0.010 / 0.004 | 0.6 |" in line
+    assert "0.20° / 0.010 / 0.004 | 0.6 / 0.5 |" in line  # the map after the path's fit / its own
+    assert "0.300 | 50.0 / - |" in line  # no map shape: "-"
     assert devset.starts_table(rows[2:], ["default"]) == ""
     failed = {**rows[0], "start": "random1", "smoother_converged": False,
               "smoother_reason": "no convergence in 100 iterations (max_iterations)"}  # fmt: skip
@@ -350,3 +352,21 @@ def test_devset_reads_the_smoothers_status(tmp_path: Path) -> None:
     good = output("b.mcap", {"smoother_converged": "true", "smoother_reason": ""})
     assert devset.smoother_status(good)["smoother_converged"] is True
     assert devset.smoother_status(output("c.mcap", {"version": "1"})) == {}
+
+
+def test_devset_case_seed_draws_other_logs(tmp_path: Path) -> None:
+    """``--case-seed N``: the same kinds of log with another seed, named ``-sN``, each with
+    its own definition (so its own cache key); seed 0 is the development set itself."""
+    devset = _load_devset()
+    base = devset.cases(None, True, None)
+    other = devset.cases(None, True, None, 7)
+    assert [c.name for c in other] == [f"{c.name}-s7" for c in base]
+    assert all(a.spec != b.spec for a, b in zip(base, other, strict=True))
+    assert [c.spec for c in devset.cases(None, True, None, 0)] == [c.spec for c in base]
+    folder = tmp_path / "euroc_v1_02_medium"
+    folder.mkdir()
+    real = [c for c in devset.cases(tmp_path, True, None, 7) if c.inputs]
+    assert {c.name for c in real if c.holdout} == {
+        "euroc-v102-s7-layout18",
+        "euroc-v102-rotation-5deg-s7-layout18",
+    }  # the held-out sparse layouts are seeded anew too
