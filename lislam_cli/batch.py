@@ -65,6 +65,7 @@ SUMMARY_COLUMNS = (
     "ate_rmse_sim3_m",
     "rpe_translation_rmse_m",
     "map_error_rmse_m",
+    "map_shape_rmse_m",
     "final_reduced_attitude_rad",
     "final_body_velocity_mps",
     "final_max_landmark_m",
@@ -73,6 +74,7 @@ SUMMARY_COLUMNS = (
     "smoother",
     "smoothed_ate_rmse_4dof_m",
     "smoothed_map_error_rmse_m",
+    "smoothed_map_shape_rmse_m",
 )
 _LOG_SUFFIXES = (".mcap", ".bag")
 
@@ -238,6 +240,8 @@ def _values(run: RunResult, ev: Evaluation) -> dict[str, str]:
     chosen = ev.map_error.get(ev.settings.alignment)
     if chosen is not None:
         out["map_error_rmse_m"] = _fmt(chosen.rmse)
+    if ev.map_shape is not None:
+        out["map_shape_rmse_m"] = _fmt(ev.map_shape.rmse)
     if ev.final:
         out["final_reduced_attitude_rad"] = _fmt(ev.final["reduced_attitude"])
         out["final_body_velocity_mps"] = _fmt(ev.final["body_velocity"])
@@ -260,6 +264,8 @@ def _values(run: RunResult, ev: Evaluation) -> dict[str, str]:
         chosen = ev.smoothed_map_error.get(ev.settings.alignment)
         if chosen is not None:
             out["smoothed_map_error_rmse_m"] = _fmt(chosen.rmse)
+        if ev.smoothed_map_shape is not None:
+            out["smoothed_map_shape_rmse_m"] = _fmt(ev.smoothed_map_shape.rmse)
     return out
 
 

@@ -54,6 +54,7 @@ def test_batch_runs_every_log_and_reports_failures(logs: Path, tmp_path: Path) -
         assert (results / row["output"]).is_file()
         assert (results / row["report"]).is_file()
         assert float(row["ate_rmse_4dof_m"]) < 1.0
+        assert 0.0 <= float(row["map_shape_rmse_m"]) <= float(row["map_error_rmse_m"]) + 1e-12
         assert row["imu_messages"] == "801"
     assert rows[2]["output"] == "day2__b.lislam.mcap"
     index = (results / "index.html").read_text()
