@@ -172,11 +172,26 @@ def from_blocks(
 
 
 @jit
+def _mul(A: Array, B: Array, out: Array) -> None:
+    """``out = A B`` for ``A`` with 15 columns: each entry summed over ``k`` in order from
+    0.0, as the plain triple loop (the same bits). The sum over ``k`` is unrolled and the
+    loop over ``B``'s columns (a run-time count) vectorised: pad ``B`` to a multiple of 8
+    columns."""
+    for a in range(A.shape[0]):
+        for c in range(B.shape[1]):
+            s = 0.0
+            for k in range(ROBOT):
+                s += A[a, k] * B[k, c]
+            out[a, c] = s
+
+
+@jit
 def rebase(P: Array, Pref: Array, M: Array, G: Array, W: Array, n: int) -> None:
     """The tree's coordinates after propagation: with ``X = P^-1 M P_ref``,
     ``G_j <- G_j X^T`` (``= (M P_ref G_j^T)^T P^-1``) and ``W_j <- W_j + G_j B G_j^T``,
     ``B = P_ref - (M P_ref)^T X`` (what the tree loses to the process noise); then
-    ``P_ref <- P``, ``M <- I``. Nothing when ``M = I`` and ``P_ref = P``."""
+    ``P_ref <- P``, ``M <- I``. Nothing when ``M = I`` and ``P_ref = P``. Per landmark one
+    product ``G_j [X^T | 0 | B | 0]`` (:func:`_mul`, 32 columns)."""
     same = True
     for a in range(ROBOT):
         for c in range(ROBOT):
@@ -184,18 +199,14 @@ def rebase(P: Array, Pref: Array, M: Array, G: Array, W: Array, n: int) -> None:
                 same = False
     if same:
         return
-    MP, X = np.empty((ROBOT, ROBOT)), np.empty((ROBOT, ROBOT))
+    W16 = ROBOT + 1
+    MP, X, T = np.empty((ROBOT, W16)), np.empty((ROBOT, ROBOT)), np.empty((ROBOT, W16))
     F, piv = np.empty((ROBOT, ROBOT)), np.empty(ROBOT, dtype=np.int64)
-    B, GB, Gn = np.empty((ROBOT, ROBOT)), np.empty((3, ROBOT)), np.empty((3, ROBOT))
-    for a in range(ROBOT):
-        for c in range(ROBOT):
-            MP[a, c] = 0.0
-        for k in range(ROBOT):
-            f = M[a, k]
-            if f != 0.0:
-                for c in range(ROBOT):
-                    MP[a, c] += f * Pref[k, c]
-    X[:, :] = MP
+    Y, GY = np.zeros((ROBOT, 2 * W16)), np.empty((3, 2 * W16))  # [X^T | 0 | B | 0], G_j Y
+    T[:, :ROBOT] = Pref
+    T[:, ROBOT] = 0.0
+    _mul(M, T, MP)  # M P_ref
+    X[:, :] = MP[:, :ROBOT]
     F[:, :] = P
     if not _lu(F, piv):
         G[:n] = np.nan
@@ -203,37 +214,39 @@ def rebase(P: Array, Pref: Array, M: Array, G: Array, W: Array, n: int) -> None:
         return
     _lu_solve(F, piv, X)
     for a in range(ROBOT):
+        for c in range(ROBOT):
+            Y[a, c] = X[c, a]
+            F[a, c] = MP[c, a]
+            T[a, c] = X[a, c]
+    _mul(F, T, MP)  # (M P_ref)^T X
+    for a in range(ROBOT):
         for c in range(a, ROBOT):
-            s1, s2 = 0.0, 0.0
-            for k in range(ROBOT):
-                s1 += MP[k, a] * X[k, c]
-                s2 += MP[k, c] * X[k, a]
-            e = Pref[a, c] - 0.5 * (s1 + s2)
-            B[a, c] = e
-            B[c, a] = e
+            e = Pref[a, c] - 0.5 * (MP[a, c] + MP[c, a])
+            Y[a, W16 + c] = e
+            Y[c, W16 + a] = e
     for j in range(n):
+        Gj, Wj = G[j], W[j]
+        _mul(Gj, Y, GY)
+        # W_j += (G_j B) G_j^T, the upper triangle (six sums over k, in order)
+        s00 = s01 = s02 = s11 = s12 = s22 = 0.0
+        for k in range(ROBOT):
+            g0, g1, g2 = Gj[0, k], Gj[1, k], Gj[2, k]
+            h0, h1, h2 = GY[0, W16 + k], GY[1, W16 + k], GY[2, W16 + k]
+            s00 += h0 * g0
+            s01 += h0 * g1
+            s02 += h0 * g2
+            s11 += h1 * g1
+            s12 += h1 * g2
+            s22 += h2 * g2
+        Wj[0, 0] = Wj[0, 0] + s00
+        Wj[0, 1] = Wj[1, 0] = Wj[0, 1] + s01
+        Wj[0, 2] = Wj[2, 0] = Wj[0, 2] + s02
+        Wj[1, 1] = Wj[1, 1] + s11
+        Wj[1, 2] = Wj[2, 1] = Wj[1, 2] + s12
+        Wj[2, 2] = Wj[2, 2] + s22
         for a in range(3):
-            for c in range(ROBOT):
-                GB[a, c] = 0.0
-                Gn[a, c] = 0.0
-            for q in range(ROBOT):
-                f = G[j, a, q]
-                for c in range(ROBOT):
-                    GB[a, c] += f * B[q, c]
             for k in range(ROBOT):
-                s = 0.0
-                for q in range(ROBOT):
-                    s += G[j, a, q] * X[k, q]
-                Gn[a, k] = s
-        for a in range(3):
-            for c in range(a, 3):
-                s = 0.0
-                for k in range(ROBOT):
-                    s += GB[a, k] * G[j, c, k]
-                e = W[j, a, c] + s
-                W[j, a, c] = e
-                W[j, c, a] = e
-        G[j] = Gn
+                Gj[a, k] = GY[a, k]
     Pref[:, :] = P
     M[:, :] = 0.0
     for a in range(ROBOT):
@@ -403,5 +416,6 @@ SOURCES = (
 )
 
 if HAVE_NUMBA:  # pragma: no cover - depends on the environment
-    refresh((_lu, _lu_solve, _to_tree, to_blocks, from_blocks, rebase, _update_one, correct_known),
+    refresh((_lu, _lu_solve, _to_tree, to_blocks, from_blocks, _mul, rebase, _update_one,
+             correct_known),
             SOURCES)  # fmt: skip
