@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lislam_cli.core.jit import HAVE_NUMBA, jit, refresh
-from lislam_cli.inekf.compiled import _cholesky_solve, landmark_step, propagate_step, retract_robot
+from lislam_cli.inekf.compiled import _cholesky_solve, propagate_step, retract_robot
 from lislam_cli.inekf.filter import ROBOT
 from lislam_cli.observer.compiled.kit import rotation_step
 
@@ -257,8 +257,8 @@ def rebase(P: Array, Pref: Array, M: Array, G: Array, W: Array, n: int) -> None:
 def _update_one(
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, G: Array, W: Array, n: int,
     i: int, y: Array, sigma2: float, bound: float, z: Array, Hp: Array, HP: Array, S: Array,
-    X: Array, U: Array, V: Array, delta: Array, Q: Array, J: Array, Rn: Array, de: Array,
-    dxi: Array, d: Array, F: Array,
+    X: Array, U: Array, V: Array, delta: Array, Q: Array, J: Array, Rn: Array, E: Array,
+    F: Array,
 ) -> bool:  # fmt: skip
     """:meth:`.star._Work.update` in the tree's coordinates (``G``, ``W``), in place;
     ``z`` the innovation; False when not applied (gated, or ``S`` not positive definite).
@@ -283,20 +283,25 @@ def _update_one(
     Hp[1, 2] -= p0
     Hp[2, 0] -= p1
     Hp[2, 1] += p0
-    for a in range(3):
-        for c in range(ROBOT):
-            HP[a, c] = 0.0
-        for k in range(ROBOT):
-            f = Hp[a, k]
-            for c in range(ROBOT):
-                HP[a, c] += f * P[k, c]
-    for a in range(3):
-        for c in range(3):
-            s = W[i, a, c]
-            for k in range(ROBOT):
-                s += HP[a, k] * Hp[c, k]
-            S[a, c] = s
-        S[a, a] += sigma2
+    _mul(Hp, P, HP)  # P's 16th column is 0: so is HP's, then z's place in X
+    s00, s01, s02 = W[i, 0, 0], W[i, 0, 1], W[i, 0, 2]
+    s10, s11, s12 = W[i, 1, 0], W[i, 1, 1], W[i, 1, 2]
+    s20, s21, s22 = W[i, 2, 0], W[i, 2, 1], W[i, 2, 2]
+    for k in range(ROBOT):  # nine sums over k, each in order
+        h0, h1, h2 = HP[0, k], HP[1, k], HP[2, k]
+        g0, g1, g2 = Hp[0, k], Hp[1, k], Hp[2, k]
+        s00 += h0 * g0
+        s01 += h0 * g1
+        s02 += h0 * g2
+        s10 += h1 * g0
+        s11 += h1 * g1
+        s12 += h1 * g2
+        s20 += h2 * g0
+        s21 += h2 * g1
+        s22 += h2 * g2
+    S[0, 0], S[0, 1], S[0, 2] = s00 + sigma2, s01, s02
+    S[1, 0], S[1, 1], S[1, 2] = s10, s11 + sigma2, s12
+    S[2, 0], S[2, 1], S[2, 2] = s20, s21, s22 + sigma2
     for a in range(3):  # X = S^-1 [HP | z]
         for c in range(ROBOT):
             X[a, c] = HP[a, c]
@@ -324,17 +329,25 @@ def _update_one(
         F[a, a] += sigma2
     if not _cholesky_solve(F, V):
         return False
-    # P <- P - K HP - HP^T K^T + K S K^T
+    # P <- P - K HP - HP^T K^T + K S K^T (the upper triangle, then its mirror; the loops
+    # over columns vectorised over P's 16: the 16th is set to 0 again)
+    cols = P.shape[1]
     for a in range(3):
-        for c in range(ROBOT):
-            U[a, c] = S[a, 0] * X[0, c] + S[a, 1] * X[1, c] + S[a, 2] * X[2, c] - HP[a, c]
+        t0, t1, t2 = S[a, 0], S[a, 1], S[a, 2]
+        for c in range(cols):
+            U[a, c] = t0 * X[0, c] + t1 * X[1, c] + t2 * X[2, c] - HP[a, c]
     for r in range(ROBOT):
-        for c in range(r, ROBOT):
+        x0, x1, x2, h0, h1, h2 = X[0, r], X[1, r], X[2, r], HP[0, r], HP[1, r], HP[2, r]
+        for c in range(r, cols):
             s = P[r, c]
-            for a in range(3):
-                s += X[a, r] * U[a, c] - HP[a, r] * X[a, c]
+            s += x0 * U[0, c] - h0 * X[0, c]
+            s += x1 * U[1, c] - h1 * X[1, c]
+            s += x2 * U[2, c] - h2 * X[2, c]
             P[r, c] = s
-            P[c, r] = s
+    for r in range(ROBOT):
+        P[r, ROBOT] = 0.0
+        for c in range(r + 1, ROBOT):
+            P[c, r] = P[r, c]
     # landmark i: delta_i, then G_i, W_i (W_i R'^-1 = (R'^-1 W_i)^T: both symmetric)
     for a in range(3):
         s = 0.0
@@ -359,27 +372,40 @@ def _update_one(
         for c in range(3):
             W[i, a, c] = 0.5 * (F[a, c] + F[c, a])
     rotation_step(delta[0], delta[1], delta[2], 1.0, R, Q, J, Rn)
-    # every landmark: the mean (G_j delta_r for j != i), then the basis change
+    # every landmark: the mean (E_j = G_j delta_r for j != i; three independent sums per
+    # landmark, all landmarks before any basis change), then the basis change
     # G_j += [hat(p^_j - p^_j+) | 0]
     for j in range(n):
-        if j == i:
-            for a in range(3):
-                de[a] = delta[ROBOT + a]
-        else:
-            for a in range(3):
-                s = 0.0
-                for k in range(ROBOT):
-                    s += G[j, a, k] * delta[k]
-                de[a] = s
-        landmark_step(p[j], de, delta, Q, J, dxi, d)
-        G[j, 0, 1] -= d[2]
-        G[j, 0, 2] += d[1]
-        G[j, 1, 0] += d[2]
-        G[j, 1, 2] -= d[0]
-        G[j, 2, 0] -= d[1]
-        G[j, 2, 1] += d[0]
-        for a in range(3):
-            p[j, a] -= d[a]
+        s0 = s1 = s2 = 0.0
+        for k in range(ROBOT):
+            f = delta[k]
+            s0 += G[j, 0, k] * f
+            s1 += G[j, 1, k] * f
+            s2 += G[j, 2, k] * f
+        E[j, 0], E[j, 1], E[j, 2] = s0, s1, s2
+    for a in range(3):
+        E[i, a] = delta[ROBOT + a]
+    # landmark_step's arithmetic (the same operations in the same order) on scalars
+    r0, r1, r2 = delta[0], delta[1], delta[2]
+    q00, q01, q02, q10, q11, q12 = Q[0, 0], Q[0, 1], Q[0, 2], Q[1, 0], Q[1, 1], Q[1, 2]
+    q20, q21, q22 = Q[2, 0], Q[2, 1], Q[2, 2]
+    j00, j01, j02, j10, j11, j12 = J[0, 0], J[0, 1], J[0, 2], J[1, 0], J[1, 1], J[1, 2]
+    j20, j21, j22 = J[2, 0], J[2, 1], J[2, 2]
+    for j in range(n):
+        p0, p1, p2 = p[j, 0], p[j, 1], p[j, 2]
+        x0 = E[j, 0] + p1 * r2 - p2 * r1
+        x1 = E[j, 1] + p2 * r0 - p0 * r2
+        x2 = E[j, 2] + p0 * r1 - p1 * r0
+        d0 = p0 - ((q00 * p0 + q01 * p1 + q02 * p2) + (j00 * x0 + j01 * x1 + j02 * x2))
+        d1 = p1 - ((q10 * p0 + q11 * p1 + q12 * p2) + (j10 * x0 + j11 * x1 + j12 * x2))
+        d2 = p2 - ((q20 * p0 + q21 * p1 + q22 * p2) + (j20 * x0 + j21 * x1 + j22 * x2))
+        G[j, 0, 1] -= d2
+        G[j, 0, 2] += d1
+        G[j, 1, 0] += d2
+        G[j, 1, 2] -= d0
+        G[j, 2, 0] -= d1
+        G[j, 2, 1] += d0
+        p[j, 0], p[j, 1], p[j, 2] = p0 - d0, p1 - d1, p2 - d2
     retract_robot(delta, Q, J, Rn, R, v, x, b)
     return True
 
@@ -396,13 +422,17 @@ def correct_known(
     rebase(P, Pref, M, G, W, n)
     if rows.shape[0] == 0:
         return
-    Hp, HP, S = np.empty((3, ROBOT)), np.empty((3, ROBOT)), np.empty((3, 3))
-    X, U, V = np.empty((3, ROBOT + 1)), np.empty((3, ROBOT)), np.empty((3, ROBOT + 4))
+    Hp, HP, S = np.empty((3, ROBOT)), np.empty((3, ROBOT + 1)), np.empty((3, 3))
+    X, U, V = np.empty((3, ROBOT + 1)), np.empty((3, ROBOT + 1)), np.empty((3, ROBOT + 4))
     delta, Q, J, Rn = np.empty(N), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
-    de, dxi, d, F = np.empty(3), np.empty(3), np.empty(3), np.empty((3, 3))
+    E, F = np.empty((n, 3)), np.empty((3, 3))
+    Pp = np.empty((ROBOT, ROBOT + 1))  # P and a 16th column of 0 (:func:`_mul`)
+    Pp[:, :ROBOT] = P
+    Pp[:, ROBOT] = 0.0
     for k in range(rows.shape[0]):
-        _update_one(R, v, x, b, p, P, G, W, n, rows[k], y[k], sigma2, bound, z[k], Hp, HP, S,
-                    X, U, V, delta, Q, J, Rn, de, dxi, d, F)  # fmt: skip
+        _update_one(R, v, x, b, p, Pp, G, W, n, rows[k], y[k], sigma2, bound, z[k], Hp, HP, S,
+                    X, U, V, delta, Q, J, Rn, E, F)  # fmt: skip
+    P[:, :] = Pp[:, :ROBOT]
     Pref[:, :] = P
 
 
