@@ -329,8 +329,9 @@ def _update_one(
         F[a, a] += sigma2
     if not _cholesky_solve(F, V):
         return False
-    # P <- P - K HP - HP^T K^T + K S K^T (the upper triangle, then its mirror; the loops
-    # over columns vectorised over P's 16: the 16th is set to 0 again)
+    # P <- P - K HP - HP^T K^T + K S K^T: every row in full (the loops over columns
+    # vectorised over P's 16), then the lower triangle overwritten by the upper one's
+    # mirror and the 16th column set to 0 again: the upper triangle's bits, symmetric
     cols = P.shape[1]
     for a in range(3):
         t0, t1, t2 = S[a, 0], S[a, 1], S[a, 2]
@@ -338,7 +339,7 @@ def _update_one(
             U[a, c] = t0 * X[0, c] + t1 * X[1, c] + t2 * X[2, c] - HP[a, c]
     for r in range(ROBOT):
         x0, x1, x2, h0, h1, h2 = X[0, r], X[1, r], X[2, r], HP[0, r], HP[1, r], HP[2, r]
-        for c in range(r, cols):
+        for c in range(cols):
             s = P[r, c]
             s += x0 * U[0, c] - h0 * X[0, c]
             s += x1 * U[1, c] - h1 * X[1, c]
