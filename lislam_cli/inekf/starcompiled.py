@@ -200,25 +200,24 @@ def rebase(P: Array, Pref: Array, M: Array, G: Array, W: Array, n: int) -> None:
     if same:
         return
     W16 = ROBOT + 1
-    MP, X, T = np.empty((ROBOT, W16)), np.empty((ROBOT, ROBOT)), np.empty((ROBOT, W16))
+    MP, X, T = np.empty((ROBOT, W16)), np.empty((ROBOT, W16)), np.empty((ROBOT, W16))
     F, piv = np.empty((ROBOT, ROBOT)), np.empty(ROBOT, dtype=np.int64)
     Y, GY = np.zeros((ROBOT, 2 * W16)), np.empty((3, 2 * W16))  # [X^T | 0 | B | 0], G_j Y
     T[:, :ROBOT] = Pref
     T[:, ROBOT] = 0.0
-    _mul(M, T, MP)  # M P_ref
-    X[:, :] = MP[:, :ROBOT]
+    _mul(M, T, MP)  # M P_ref, and a 16th column of 0
+    X[:, :] = MP
     F[:, :] = P
     if not _lu(F, piv):
         G[:n] = np.nan
         W[:n] = np.nan
         return
-    _lu_solve(F, piv, X)
+    _lu_solve(F, piv, X)  # on 16 columns (vectorised), the 16th stays 0
     for a in range(ROBOT):
         for c in range(ROBOT):
             Y[a, c] = X[c, a]
-            F[a, c] = MP[c, a]
-            T[a, c] = X[a, c]
-    _mul(F, T, MP)  # (M P_ref)^T X
+            T[a, c] = MP[c, a]
+    _mul(T, X, MP)  # (M P_ref)^T X
     for a in range(ROBOT):
         for c in range(a, ROBOT):
             e = Pref[a, c] - 0.5 * (MP[a, c] + MP[c, a])
