@@ -117,3 +117,50 @@ def test_block_estimator_backends_agree() -> None:
         assert [f.ids.tolist() for f in ra.frames] == [f.ids.tolist() for f in rb.frames]
     np.testing.assert_allclose(b.state().p, a.state().p, rtol=1e-7, atol=1e-7)
     np.testing.assert_allclose(b.state().P, a.state().P, rtol=1e-7, atol=1e-9)
+
+
+def test_vectorised_kernels_keep_the_plain_loops_bits() -> None:
+    """``_mul`` (the sum over ``k`` unrolled, the columns vectorised) and ``_lu_solve`` on
+    16 columns give the bits of plain loops in the same order; a frame leaves ``P`` and
+    every ``W_j`` exactly symmetric (the lower triangles are the upper ones' mirror)."""
+    rng = np.random.default_rng(7)
+    A, B = rng.standard_normal((15, 15)), rng.standard_normal((15, 32))
+    out = np.empty((15, 32))
+    starcompiled._mul(A, B, out)
+    plain = np.zeros((15, 32))
+    for a in range(15):
+        for c in range(32):
+            acc = 0.0
+            for k in range(15):
+                acc += float(A[a, k]) * float(B[k, c])
+            plain[a, c] = acc
+    assert np.array_equal(out, plain)
+    P = A @ A.T + np.eye(15)
+    F, piv = P.copy(), np.zeros(15, dtype=np.int64)
+    assert starcompiled._lu(F, piv)
+    X16 = np.zeros((15, 16))
+    X16[:, :15] = B[:, :15]
+    X15 = B[:, :15].copy()
+    starcompiled._lu_solve(F, piv, X16)
+    for c in range(15):  # one column at a time: no vectorisation, the same operations
+        col = X15[:, c : c + 1].copy()
+        starcompiled._lu_solve(F, piv, col)
+        X15[:, c] = col[:, 0]
+    assert np.array_equal(X16[:, :15], X15)
+    assert np.array_equal(X16[:, 15], np.zeros(15))
+    n = 9
+    landmarks = rng.uniform(-4.0, 4.0, (n, 3))
+    s = star.initial_state(0, SETTINGS, so3.exp(np.array([0.1, 0.3, -0.2])))
+    s, _ = star.correct(s, np.arange(n), landmarks, SETTINGS)
+    R, v, x, b, p, P, C, D, M = _arrays(s)
+    G, W, Pref = np.zeros((n, 3, 15)), np.zeros((n, 3, 3)), np.zeros((15, 15))
+    starcompiled.from_blocks(P.copy(), C, D, M, n, Pref, G, W)
+    s = star.propagate(s, np.array([0.1, 0.0, 0.2]), -ROS_GRAVITY.vector, 5_000_000, SETTINGS)
+    P, M = s.P.copy(), s.M.copy()
+    rows = np.array([4, 1, 7], dtype=np.int64)
+    y = landmarks[rows] + 0.01 * rng.standard_normal((3, 3))
+    starcompiled.correct_known(R, v, x, b, p, P, Pref, M, G, W, n, rows, y,
+                               SETTINGS.noise.landmark**2, np.inf, np.zeros((3, 3)))  # fmt: skip
+    assert np.isfinite(P).all()
+    assert np.array_equal(P, P.T)
+    assert np.array_equal(W, W.transpose(0, 2, 1))
