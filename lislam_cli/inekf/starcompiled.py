@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from lislam_cli.core.jit import HAVE_NUMBA, jit, refresh
-from lislam_cli.inekf.compiled import _cholesky_solve, propagate_step, retract_robot
+from lislam_cli.inekf.compiled import propagate_step, retract_robot
 from lislam_cli.inekf.filter import ROBOT
 from lislam_cli.observer.compiled.kit import rotation_step
 
@@ -253,6 +253,37 @@ def rebase(P: Array, Pref: Array, M: Array, G: Array, W: Array, n: int) -> None:
 
 
 @jit
+def _cholesky3_solve(S: Array, B: Array) -> bool:
+    """``compiled._cholesky_solve`` for a 3x3 ``S`` (not overwritten): the same operations
+    on every entry (the same bits), the factor in scalars and the columns of ``B`` in one
+    vectorised loop. False when ``S`` is not positive definite."""
+    d = S[0, 0]
+    if not d > 0.0:
+        return False
+    l00 = np.sqrt(d)
+    l10, l20 = S[1, 0] / l00, S[2, 0] / l00
+    d = S[1, 1] - l10 * l10
+    if not d > 0.0:
+        return False
+    l11 = np.sqrt(d)
+    l21 = (S[2, 1] - l20 * l10) / l11
+    d = S[2, 2] - l20 * l20 - l21 * l21
+    if not d > 0.0:
+        return False
+    l22 = np.sqrt(d)
+    i0, i1, i2 = 1.0 / l00, 1.0 / l11, 1.0 / l22
+    for c in range(B.shape[1]):
+        b0 = B[0, c] * i0
+        b1 = (B[1, c] - l10 * b0) * i1
+        b2 = (B[2, c] - l20 * b0 - l21 * b1) * i2
+        b2 = b2 * i2
+        b1 = (b1 - l21 * b2) * i1
+        B[0, c] = (b0 - l10 * b1 - l20 * b2) * i0
+        B[1, c], B[2, c] = b1, b2
+    return True
+
+
+@jit
 def _update_one(
     R: Array, v: Array, x: Array, b: Array, p: Array, P: Array, G: Array, W: Array, n: int,
     i: int, y: Array, sigma2: float, bound: float, z: Array, Hp: Array, HP: Array, S: Array,
@@ -305,10 +336,7 @@ def _update_one(
         for c in range(ROBOT):
             X[a, c] = HP[a, c]
         X[a, ROBOT] = z[a]
-    for a in range(3):
-        for c in range(3):
-            F[a, c] = S[a, c]  # Cholesky overwrites its matrix: S is kept for K S K^T
-    if not _cholesky_solve(F, X):
+    if not _cholesky3_solve(S, X):
         return False
     if not (z[0] * X[0, ROBOT] + z[1] * X[1, ROBOT] + z[2] * X[2, ROBOT]) <= bound:
         return False
@@ -326,7 +354,7 @@ def _update_one(
             V[a, 1 + ROBOT + c] = W[i, a, c]
             F[a, c] = W[i, a, c]
         F[a, a] += sigma2
-    if not _cholesky_solve(F, V):
+    if not _cholesky3_solve(F, V):
         return False
     # P <- P - K HP - HP^T K^T + K S K^T: every row in full (the loops over columns
     # vectorised over P's 16), then the lower triangle overwritten by the upper one's
@@ -446,6 +474,7 @@ SOURCES = (
 )
 
 if HAVE_NUMBA:  # pragma: no cover - depends on the environment
-    refresh((_lu, _lu_solve, _to_tree, to_blocks, from_blocks, _mul, rebase, _update_one,
+    refresh((_lu, _lu_solve, _to_tree, to_blocks, from_blocks, _mul, rebase, _cholesky3_solve,
+             _update_one,
              correct_known),
             SOURCES)  # fmt: skip
