@@ -15,7 +15,11 @@ unchanged and moves ``G_j`` only by the basis change of the retraction,
 ``G_j <- G_j + [hat(p^_j - p^_j+) | 0]`` — exactly the reference's ``C_j <- P' G_j^T``,
 ``D_j <- D_j - G_j C_j + G_j P' G_j^T`` and basis change — and needs no 18x18 joint for
 landmark ``i`` either (:func:`_update_one`): ``O(1)`` 3x15 work plus ~80 flops per landmark
-(its mean shift ``G_j delta_r``). No array is allocated per landmark or per detection.
+(its mean shift ``G_j delta_r``). No array is allocated per landmark.
+
+The loops keep the bits of plain loops (no fastmath) and vectorise anyway: products sum
+over ``k`` unrolled and loop over the output's columns (a run-time count, padded with zero
+columns to 16 or 32), see :func:`_mul` and docs/observer.md section 7.
 """
 
 from __future__ import annotations
