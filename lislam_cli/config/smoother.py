@@ -31,7 +31,7 @@ class SmootherSettings:
     landmark_noise: float = 0.01  # [m] per axis, every detection
     robust: str = "cauchy"
     robust_width: float = 3.0  # the kernel's width in standard deviations
-    max_iterations: int = 100
+    max_iterations: int = 400  # a bound on LM's work per solve; its stop is cost_tolerance
     cost_tolerance: float = 1e-3  # LM stops when an iteration lowers the cost (half chi^2) less
     estimate_rotation: bool = True  # a constant camera-IMU rotation (correction)
     estimate_time_offset: bool = True  # a constant detection time offset
