@@ -54,6 +54,7 @@ __all__ = [
     "evaluate",
     "landmark_errors_over_time",
     "map_shape",
+    "map_shape_errors",
     "pair_poses",
     "rpe_errors",
 ]
@@ -457,15 +458,22 @@ def evaluate(run: RunData, settings: EvaluationSettings | None = None) -> Evalua
 
 
 def map_shape(est: LandmarkSet | None, true: LandmarkSet | None, gravity: Gravity) -> Stats | None:
-    """``|p_i - S(p^_i)|`` with ``S`` the 4-DoF alignment of the map on itself (``None``
-    without a map, a true map or two matched landmarks)."""
+    """:func:`map_shape_errors` of the landmarks in both maps (``None`` without a map or a
+    true map)."""
     if est is None or true is None:
         return None
     _, p_est, p_true = est.matched(true)
+    errors = map_shape_errors(p_est, p_true, gravity)
+    return None if errors is None else Stats.of(errors)
+
+
+def map_shape_errors(p_est: Array, p_true: Array, gravity: Gravity) -> Array | None:
+    """``|p_i - S(p^_i)|`` of matched landmarks (row by row), ``S`` the 4-DoF alignment of
+    the map on itself (``None`` with fewer than two)."""
     if len(p_est) < 2:
         return None
     s = align_4dof(p_est, p_true, gravity)
-    return Stats.of(np.linalg.norm(p_true - s.points(p_est), axis=1))
+    return np.asarray(np.linalg.norm(p_true - s.points(p_est), axis=1), dtype=np.float64)
 
 
 def _smoothed(

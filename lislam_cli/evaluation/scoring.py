@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 
 from lislam_cli.errors import LogError
 from lislam_cli.evaluation.alignment import align_4dof
+from lislam_cli.evaluation.metrics import map_shape_errors
 from lislam_cli.evaluation.output import LandmarkSet, MapSeries, Poses, RunData, read_run
 from lislam_cli.logs.read import open_log
 from lislam_cli.msgs.conversions import stamp_to_ns
@@ -189,8 +190,10 @@ def score_arrays(
         span = (float(t[i]), float(t[j]))
     map_error = map_shape = math.nan
     if maps is not None and len(maps[0]) > 0:
-        map_error = _rms(tf.points(maps[0]) - maps[1])
-        map_shape = _rms(align_4dof(maps[0], maps[1], gravity).points(maps[0]) - maps[1])
+        err = tf.points(maps[0]) - maps[1]
+        map_error = float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
+        shape = map_shape_errors(maps[0], maps[1], gravity)
+        map_shape = math.nan if shape is None else float(np.sqrt(np.mean(shape**2)))
     return RunScore(
         finite=True,
         tilt_deg=math.degrees(float(np.sqrt(np.mean(tilt**2)))),
@@ -202,10 +205,6 @@ def score_arrays(
         map_error=map_error,
         map_shape=map_shape,
     )
-
-
-def _rms(err: Array) -> float:
-    return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
 
 
 def _body_velocities(path: Path, topic: str = ODOMETRY_TOPIC) -> tuple[IntArray, Array]:
