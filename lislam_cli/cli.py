@@ -273,6 +273,10 @@ def _smoother_summary(result: RunResult) -> None:
             f"smoother: {s.rests} rest{'s' if s.rests > 1 else ''} ({s.rest_seconds:.1f} s) "
             "held still (IMU and detections still within their noise)"
         )
+    typer.echo(
+        f"smoother: residuals in the noise model's standard deviations (median; 1: as "
+        f"modelled): detections {s.fit.detections:.2f}, IMU {s.fit.imu:.2f}"
+    )
     c = s.calibration
     if c.rotation_estimated:
         sig = ", ".join(f"{math.degrees(v):.3f}" for v in c.rotation_sigma)

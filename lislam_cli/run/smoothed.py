@@ -13,7 +13,7 @@ span; the smoothed state interpolated there: linearly, attitudes by slerp).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,6 +35,7 @@ from lislam_cli.msgs.topics import (
 )
 from lislam_cli.run.blocks import SETTLED_AFTER_NS, ErrorSummary
 from lislam_cli.run.truth_batch import TruthArrays
+from lislam_cli.smoother.fit import Fit
 from lislam_cli.smoother.solve import Calibration, SmoothResult
 
 __all__ = ["SmoothedRun", "concat_truths", "metadata", "summary_of", "write_smoothed"]
@@ -74,6 +75,7 @@ class SmoothedRun:
     errors: ErrorSummary | None = None
     rests: int = 0  # spans held still by zero-velocity priors
     rest_seconds: float = 0.0
+    fit: Fit = field(default_factory=Fit)  # the residuals in the model's standard deviations
 
 
 def summary_of(result: SmoothResult, errors: ErrorSummary | None) -> SmoothedRun:
@@ -92,6 +94,7 @@ def summary_of(result: SmoothResult, errors: ErrorSummary | None) -> SmoothedRun
         errors=errors,
         rests=result.rests,
         rest_seconds=result.rest_seconds,
+        fit=result.fit,
     )
 
 
@@ -120,6 +123,8 @@ def metadata(run: SmoothedRun) -> dict[str, str]:
             "smoother_translation_estimated": "true" if c.translation_estimated else "false",
             "smoother_rests": str(run.rests),
             "smoother_rest_seconds": repr(run.rest_seconds),
+            "smoother_residual_scale_detections": repr(run.fit.detections),
+            "smoother_residual_scale_imu": repr(run.fit.imu),
         }
     return out
 

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from lislam_cli.config.smoother import SmootherSettings
 from lislam_cli.errors import LislamError
+from lislam_cli.smoother.fit import Fit, Ratios, ratios
 from lislam_cli.smoother.problem import SmootherInput, midpoints
 from lislam_cli.smoother.segments import Span, spans
 
@@ -101,6 +102,7 @@ class SmoothResult:
     calibration: Calibration
     rests: int = 0  # rests held still (``smoother.rest``)
     rest_seconds: float = 0.0  # their total duration
+    fit: Fit = field(default_factory=Fit)  # the residuals against the noise model
 
 
 def _failed(f: Any, data: SmootherInput) -> SmoothResult:
@@ -149,7 +151,7 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
     joined = _join(data, settings, keys, parts, best, R0)
     if isinstance(joined, lm.Failure):
         return _failed(joined, data)
-    total, last = joined
+    total, last, fits = joined
     rot_sigma = lm.rotation_sigma(last, R0)
     s = total.start
     moved = s.translation is not None and settings.estimate_translation  # else held at 0
@@ -164,7 +166,8 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
         translation_sigma=tr_sigma,
         translation_estimated=moved,
     )
-    return _result(data, settings, keys, total, cal, solves + total.solves - best.solves)
+    return _result(data, settings, keys, total, cal, solves + total.solves - best.solves,
+                   fits.fit())  # fmt: skip
 
 
 def _first_segment(
@@ -213,12 +216,13 @@ def _join(
     R0: Array | None,
 ) -> Any:
     """Every segment after the first solved from its link to the one before; the joined
-    state (costs and solves summed) and the last segment's (for the calibration's
-    marginals), or a failure."""
+    state (costs and solves summed), the last segment's (for the calibration's marginals)
+    and the residuals' ratios of every segment (``smoother.fit``), or a failure."""
     from lislam_cli.smoother import graph as g  # noqa: PLC0415 (imports gtsam)
     from lislam_cli.smoother import lm  # noqa: PLC0415 (imports gtsam)
 
     prev, span = first, parts[0]
+    fits = [_ratios(first)]
     poses, vel, biases = list(prev.start.poses), [prev.start.vel], list(prev.start.biases)
     landmarks = dict(prev.start.landmarks)
     cost, c0, it, solves = prev.cost, prev.initial_cost, prev.iterations, prev.solves
@@ -246,6 +250,7 @@ def _join(
         state = lm.solve(data, settings, win, lm.State(start), R0, link)
         if isinstance(state, lm.Failure):
             return state
+        fits.append(_ratios(state))
         keep = nxt.keep - nxt.start
         s = state.start
         poses += s.poses[:keep]
@@ -260,7 +265,14 @@ def _join(
         g.Start(poses, np.concatenate(vel), biases, landmarks, p.rotation, p.translation),
         cost, c0, it, solves,
     )  # fmt: skip
-    return total, prev
+    return total, prev, Ratios.join(fits)
+
+
+def _ratios(state: Any) -> Ratios:
+    """The residuals' ratios of a solved state (none once its graph was dropped)."""
+    if state.graph is None:
+        return Ratios.join([])
+    return ratios(state.graph, state.values)
 
 
 def _search_offset(
@@ -321,6 +333,7 @@ def _result(
     best: Any,
     cal: Calibration,
     solves: int,
+    fit: Fit,
 ) -> SmoothResult:
     import gtsam  # noqa: PLC0415 (the optional dependency, imported when used)
 
@@ -388,4 +401,5 @@ def _result(
         calibration=cal,
         rests=len(still),
         rest_seconds=float(sum(float(ks[r.last] - ks[r.first]) * 1e-9 for r in still)),
+        fit=fit,
     )

@@ -94,6 +94,8 @@ def test_topics_beside_the_observers(log: Path, smoothed: Path) -> None:
     assert len(meta["smoother_rotation_xyzw"].split()) == 4
     assert meta["smoother_translation_estimated"] == "false"  # off by default
     assert (meta["smoother_rests"], meta["smoother_rest_seconds"]) == ("0", "0.0")  # never still
+    assert 0.5 < float(meta["smoother_residual_scale_detections"]) < 1.5  # the sim's 1 cm
+    assert 0.0 < float(meta["smoother_residual_scale_imu"]) < 1.0  # quieter than the model
     assert [float(v) for v in meta["smoother_translation"].split()] == [0.0, 0.0, 0.0]
     assert "smoother:" in meta["config"]
     run = read_run(smoothed)

@@ -141,6 +141,23 @@ def test_a_start_upside_down_converges(log: Path, tmp_path: Path) -> None:
 
 
 @pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
+def test_the_residuals_measure_the_noise_model(log: Path, tmp_path: Path) -> None:
+    """The figure eight's detections have the model's 1 cm of noise: their residuals are
+    one model standard deviation (a little less: the estimate absorbs some); with the model
+    told 5 mm, two. Its IMU is quieter than the default densities: below one."""
+    fixed = {"enabled": True, "estimate_time_offset": False}  # one solve each (test time)
+    right = run_log(log, tmp_path / "right.mcap", config_from_dict({"smoother": fixed}))
+    tight = {**fixed, "landmark_noise": 0.005}
+    half = run_log(log, tmp_path / "half.mcap", config_from_dict({"smoother": tight}))
+    assert right.smoothed is not None
+    assert half.smoothed is not None
+    ok, bad = right.smoothed.fit, half.smoothed.fit
+    assert 0.85 < ok.detections < 1.02  # measured 0.97
+    assert bad.detections == pytest.approx(2.0 * ok.detections, rel=0.05)
+    assert 0.0 < ok.imu < 0.5  # measured 0.10 (noise 0.005 rad/s at 200 Hz: 3.5e-4 /sqrt(Hz))
+
+
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
 def test_no_convergence_keeps_the_observer(log: Path, tmp_path: Path) -> None:
     config = config_from_dict({"smoother": {"enabled": True, "max_iterations": 1}})
     result = run_log(log, tmp_path / "out.mcap", config)
