@@ -25,6 +25,7 @@ from mcap.reader import make_reader
 from numpy.typing import NDArray
 
 from lislam_cli.errors import LislamError, LogError
+from lislam_cli.evaluation.smoother_record import SmootherRecord, read_record
 from lislam_cli.logs.read import TopicInfo, find_topics, open_log
 from lislam_cli.msgs import conversions, typestore
 from lislam_cli.msgs.innovation import innovation_from_msg
@@ -156,6 +157,7 @@ class RunInfo:
     map_frame: str
     imu_topic: str
     landmark_topic: str
+    smoother: SmootherRecord | None = None  # the smoother's solve and calibration, if it ran
 
 
 @dataclass(frozen=True, eq=False)
@@ -362,6 +364,7 @@ def _info(path: Path, meta: dict[str, str]) -> RunInfo:
         map_frame=str(config.get("map_frame", "")),
         imu_topic=meta.get("imu_topic", ""),
         landmark_topic=meta.get("landmark_topic", ""),
+        smoother=read_record(meta),
     )
 
 

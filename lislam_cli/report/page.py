@@ -28,6 +28,7 @@ from lislam_cli.errors import OutputError
 from lislam_cli.evaluation.alignment import AlignmentMethod
 from lislam_cli.evaluation.metrics import Evaluation, EvaluationSettings, Stats, evaluate
 from lislam_cli.evaluation.output import RunData, read_run
+from lislam_cli.evaluation.smoother_record import SmootherRecord
 from lislam_cli.report.figures import RenderedFigure, draw_figures, require_matplotlib
 from lislam_cli.version import __version__
 
@@ -106,6 +107,7 @@ def metrics_document(run: RunData, ev: Evaluation) -> dict[str, Any]:
                 "gravity": run.info.gravity.vector.tolist(),
             },
             **ev.as_dict(),
+            **({"smoother": run.info.smoother.as_dict()} if run.info.smoother else {}),
         }
     )
     return document
@@ -250,6 +252,38 @@ def _info_html(run: RunData, ev: Evaluation) -> str:
     return _table([], rows, numeric_from=99)
 
 
+def _fixed(value: float, digits: int) -> str:
+    return f"{value:.{digits}f}" if math.isfinite(value) else "n/a"
+
+
+def _triple(values: tuple[float, float, float], digits: int) -> str:
+    return ", ".join(_fixed(v, digits) for v in values)
+
+
+def _smoother_html(r: SmootherRecord) -> str:
+    """The smoother's solve, calibration (with standard deviations) and residuals."""
+    if not r.converged:
+        why = _e(r.reason)
+        return f"<p>The smoother did not converge ({why}): the observer's outputs only.</p>"
+    solve = f"{r.solves} solves, {r.iterations} iterations, final cost {r.final_cost:.6g}"
+    rows = [["solve", solve]]
+    if r.rotation_deg is not None and r.rotation_sigma_deg is not None:
+        sig = _triple(r.rotation_sigma_deg, 3)
+        rows.append(["camera-IMU rotation correction",
+                     f"{r.rotation_deg:.3f}° (sigma about x, y, z: {sig}°)"])  # fmt: skip
+    if r.translation_mm is not None and r.translation_sigma_mm is not None:
+        t, sig = _triple(r.translation_mm, 1), _triple(r.translation_sigma_mm, 1)
+        rows.append(["camera-IMU translation correction", f"({t}) mm (sigma {sig} mm)"])
+    if r.time_offset_ms is not None and r.time_offset_sigma_ms is not None:
+        dt, sig_dt = f"{r.time_offset_ms:.3f}", f"{r.time_offset_sigma_ms:.3f}"
+        rows.append(["detection time offset", f"{dt} ms (sigma {sig_dt} ms)"])
+    rows.append(["rests held still", f"{r.rests} ({r.rest_seconds:.1f} s)"])
+    det, imu = _fixed(r.residual_scale_detections, 2), _fixed(r.residual_scale_imu, 2)
+    rows.append(["residuals in the noise model's standard deviations (median; 1: as modelled)",
+                 f"detections {det}, IMU {imu}"])  # fmt: skip
+    return _table([], rows, numeric_from=99)
+
+
 def _figure_html(fig: RenderedFigure, ev: Evaluation) -> str:
     data = base64.b64encode(fig.png).decode("ascii")
     caption = fig.caption
@@ -279,6 +313,8 @@ def _page(run: RunData, ev: Evaluation, figures: list[RenderedFigure]) -> str:
         "<h2>Metrics</h2>",
         _metrics_html(run, ev),
     ]
+    if run.info.smoother is not None:
+        body += ["<h2>Smoother</h2>", _smoother_html(run.info.smoother)]
     titles = {f.name: f.title for f in figures}
     for fig in figures:
         body += [f"<h2>{_e(titles[fig.name])}</h2>", _figure_html(fig, ev)]

@@ -164,10 +164,16 @@ def test_export_and_report(smoothed: Path, tmp_path: Path) -> None:
     page = (tmp_path / "report" / "index.html").read_text()
     assert "smoother, " in page
     assert "observer, " in page
+    assert "<h2>Smoother</h2>" in page
+    assert "detection time offset" in page
+    assert "residuals in the noise model" in page
     metrics = json.loads((tmp_path / "report" / "metrics.json").read_text())
     four = metrics["smoothed"]["ate"]["4dof"]["rmse"]
     assert four < metrics["ate"]["4dof"]["rmse"]
     assert math.isfinite(four)
+    assert metrics["smoother"]["converged"] is True
+    assert 0.5 < metrics["smoother"]["residual_scale_detections"] < 1.5
+    assert metrics["smoother"]["rotation_deg"] < 1.0  # the configured rotation is right
     assert np.isfinite(ev.smoothed_map_error[next(iter(ev.smoothed_map_error))].rmse)
 
 
