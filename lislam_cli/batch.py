@@ -16,6 +16,7 @@ import csv
 import glob
 import html
 import io
+import math
 import multiprocessing
 import os
 from collections.abc import Callable, Iterable, Iterator
@@ -75,6 +76,10 @@ SUMMARY_COLUMNS = (
     "smoothed_ate_rmse_4dof_m",
     "smoothed_map_error_rmse_m",
     "smoothed_map_shape_rmse_m",
+    "smoother_rotation_deg",
+    "smoother_time_offset_ms",
+    "smoother_residual_scale_detections",
+    "smoother_residual_scale_imu",
 )
 _LOG_SUFFIXES = (".mcap", ".bag")
 
@@ -266,6 +271,14 @@ def _values(run: RunResult, ev: Evaluation) -> dict[str, str]:
             out["smoothed_map_error_rmse_m"] = _fmt(chosen.rmse)
         if ev.smoothed_map_shape is not None:
             out["smoothed_map_shape_rmse_m"] = _fmt(ev.smoothed_map_shape.rmse)
+        c, fit = run.smoothed.calibration, run.smoothed.fit
+        if run.smoothed.converged:  # the calibration found (when estimated), the model's fit
+            if c.rotation_estimated:
+                out["smoother_rotation_deg"] = _fmt(math.degrees(c.angle))
+            if c.time_offset_estimated:
+                out["smoother_time_offset_ms"] = _fmt(c.time_offset * 1e3)
+            out["smoother_residual_scale_detections"] = _fmt(fit.detections)
+            out["smoother_residual_scale_imu"] = _fmt(fit.imu)
     return out
 
 

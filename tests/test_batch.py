@@ -56,6 +56,9 @@ def test_batch_runs_every_log_and_reports_failures(logs: Path, tmp_path: Path) -
         assert float(row["ate_rmse_4dof_m"]) < 1.0
         assert 0.0 <= float(row["map_shape_rmse_m"]) <= float(row["map_error_rmse_m"]) + 1e-12
         assert row["imu_messages"] == "801"
+        if row["smoother"] == "converged":  # with the smooth extra: the model's fit, per log
+            assert 0.5 < float(row["smoother_residual_scale_detections"]) < 1.5
+            assert float(row["smoother_time_offset_ms"]) == pytest.approx(0.0, abs=5.0)
     assert rows[2]["output"] == "day2__b.lislam.mcap"
     index = (results / "index.html").read_text()
     links = re.findall(r'<a href="([^"]+)">', index)
