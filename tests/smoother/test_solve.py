@@ -152,9 +152,9 @@ def test_the_residuals_measure_the_noise_model(log: Path, tmp_path: Path) -> Non
     assert right.smoothed is not None
     assert half.smoothed is not None
     ok, bad = right.smoothed.fit, half.smoothed.fit
-    assert 0.85 < ok.detections < 1.02  # measured 0.97
+    assert 0.85 < ok.detections < 1.02  # measured 0.99 (1.94 told 5 mm)
     assert bad.detections == pytest.approx(2.0 * ok.detections, rel=0.05)
-    assert 0.0 < ok.imu < 0.5  # measured 0.10 (noise 0.005 rad/s at 200 Hz: 3.5e-4 /sqrt(Hz))
+    assert 0.0 < ok.imu < 0.5  # measured 0.09 (noise 0.005 rad/s at 200 Hz: 3.5e-4 /sqrt(Hz))
 
 
 @pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
