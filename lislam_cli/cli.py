@@ -53,6 +53,7 @@ from lislam_cli.sim.devset import HOLDOUT_CASES, dev_case, simulate_dev
 from lislam_cli.sim.euroc import EurocScenario, load_euroc
 from lislam_cli.sim.scenarios import Figure8Scenario, PaperScenario, figure8_from_mapping, simulate
 from lislam_cli.sim.write import SIM_DETECTIONS, default_log_name, write_simulation
+from lislam_cli.smoother.fit import LABEL as FIT_LABEL
 from lislam_cli.smoother.solve import available as smoother_available
 from lislam_cli.version import __version__
 
@@ -273,10 +274,7 @@ def _smoother_summary(result: RunResult) -> None:
             f"smoother: {s.rests} rest{'s' if s.rests > 1 else ''} ({s.rest_seconds:.1f} s) "
             "held still (IMU and detections still within their noise)"
         )
-    typer.echo(
-        f"smoother: residuals in the noise model's standard deviations (median; 1: as "
-        f"modelled): detections {s.fit.detections:.2f}, IMU {s.fit.imu:.2f}"
-    )
+    typer.echo(f"smoother: {FIT_LABEL}: detections {s.fit.detections:.2f}, IMU {s.fit.imu:.2f}")
     c = s.calibration
     if c.rotation_estimated:
         sig = ", ".join(f"{math.degrees(v):.3f}" for v in c.rotation_sigma)

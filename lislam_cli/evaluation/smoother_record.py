@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from lislam_cli.core import so3
+
 __all__ = ["SmootherRecord", "read_record"]
 
 Triple = tuple[float, float, float]
@@ -80,7 +82,12 @@ def read_record(meta: Mapping[str, str]) -> SmootherRecord | None:
     rotation = sigma = offset = offset_sigma = translation = t_sigma = None
     if flag("smoother_rotation_estimated"):
         q = np.array(_floats(meta, "smoother_rotation_xyzw", 4))
-        rotation = math.degrees(2.0 * math.atan2(float(np.linalg.norm(q[:3])), abs(float(q[3]))))
+        angle = (
+            np.linalg.norm(so3.log(so3.from_quaternion_xyzw(q)))
+            if np.isfinite(q).all()
+            else math.nan
+        )
+        rotation = math.degrees(float(angle))
         sigma = _triple(_floats(meta, "smoother_rotation_sigma", 3), math.degrees(1.0))
     if flag("smoother_time_offset_estimated"):
         offset = _float(meta, "smoother_time_offset") * 1e3

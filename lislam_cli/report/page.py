@@ -30,6 +30,7 @@ from lislam_cli.evaluation.metrics import Evaluation, EvaluationSettings, Stats,
 from lislam_cli.evaluation.output import RunData, read_run
 from lislam_cli.evaluation.smoother_record import SmootherRecord
 from lislam_cli.report.figures import RenderedFigure, draw_figures, require_matplotlib
+from lislam_cli.smoother.fit import LABEL as FIT_LABEL
 from lislam_cli.version import __version__
 
 __all__ = ["ReportResult", "default_report_dir", "make_report", "metrics_document", "render_report"]
@@ -279,8 +280,7 @@ def _smoother_html(r: SmootherRecord) -> str:
         rows.append(["detection time offset", f"{dt} ms (sigma {sig_dt} ms)"])
     rows.append(["rests held still", f"{r.rests} ({r.rest_seconds:.1f} s)"])
     det, imu = _fixed(r.residual_scale_detections, 2), _fixed(r.residual_scale_imu, 2)
-    rows.append(["residuals in the noise model's standard deviations (median; 1: as modelled)",
-                 f"detections {det}, IMU {imu}"])  # fmt: skip
+    rows.append([FIT_LABEL, f"detections {det}, IMU {imu}"])
     return _table([], rows, numeric_from=99)
 
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from statistics import NormalDist
 from typing import Any
 
 import numpy as np
@@ -25,7 +24,7 @@ from numpy.typing import NDArray
 
 from lislam_cli.core.chi2 import chi2_quantile
 
-__all__ = ["DETECTION_FACTORS", "IMU_FACTORS", "Fit", "Ratios", "ratios"]
+__all__ = ["DETECTION_FACTORS", "IMU_FACTORS", "LABEL", "Fit", "Ratios", "ratios"]
 
 Array = NDArray[np.float64]
 
@@ -38,15 +37,8 @@ DETECTION_FACTORS = (
     "RangeFactorWithTransform3D",
 )
 IMU_FACTORS = ("CombinedImuFactor",)
-
-
-def _chi2_median(dof: int) -> float:
-    """The median of chi-square (exact for 1 and 2 degrees of freedom)."""
-    if dof == 1:
-        return NormalDist().inv_cdf(0.75) ** 2
-    if dof == 2:
-        return 2.0 * math.log(2.0)
-    return chi2_quantile(0.5, dof)
+#: How the run summary and the report name the scales.
+LABEL = "residuals in the noise model's standard deviations (median; 1: as modelled)"
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,6 +90,6 @@ def ratios(graph: Any, values: Any) -> Ratios:
         w = np.asarray(base.whiten(f.unwhitenedError(values)), dtype=np.float64)
         k = len(w)
         if k not in medians:
-            medians[k] = _chi2_median(k)
+            medians[k] = chi2_quantile(0.5, k)
         found[kind].append(float(w @ w) / medians[k])
     return Ratios(np.array(found["det"]), np.array(found["imu"]))

@@ -42,3 +42,10 @@ def test_large_dof_is_accurate() -> None:
     # chi2(dof) ~ dof + z sqrt(2 dof) for large dof; z(0.99) = 2.3263
     dof = 30000
     assert chi2_quantile(0.99, dof) == pytest.approx(dof + 2.3263 * math.sqrt(2 * dof), rel=1e-3)
+
+
+@pytest.mark.parametrize("q", [0.5, 0.9, 0.99, 1 - 1e-6])
+def test_one_and_two_degrees_of_freedom_are_exact(q: float) -> None:
+    x1, x2 = chi2_quantile(q, 1), chi2_quantile(q, 2)
+    assert math.erfc(math.sqrt(x1 / 2)) == pytest.approx(1 - q, rel=1e-9)  # P(chi2(1) > x)
+    assert _sf_even(x2, 2) == pytest.approx(1 - q, rel=1e-9)

@@ -10,7 +10,8 @@ import pytest
 
 gtsam = pytest.importorskip("gtsam")
 
-from lislam_cli.smoother.fit import Fit, Ratios, _chi2_median, ratios  # noqa: E402
+from lislam_cli.core.chi2 import chi2_quantile  # noqa: E402
+from lislam_cli.smoother.fit import Fit, Ratios, ratios  # noqa: E402
 
 SIGMA = 0.01  # [m] the model's standard deviation per axis
 ROBUST = gtsam.noiseModel.mEstimator.Cauchy.Create(3.0)
@@ -67,7 +68,7 @@ def test_segments_join() -> None:
 
 
 def test_chi2_medians() -> None:
-    assert _chi2_median(1) == pytest.approx(0.454936, abs=1e-6)
-    assert _chi2_median(2) == pytest.approx(1.386294, abs=1e-6)
-    assert _chi2_median(3) == pytest.approx(2.365974, rel=0.01)  # Wilson-Hilferty
-    assert _chi2_median(15) == pytest.approx(14.338860, rel=0.01)
+    assert chi2_quantile(0.5, 1) == pytest.approx(0.454936, abs=1e-6)
+    assert chi2_quantile(0.5, 2) == pytest.approx(1.386294, abs=1e-6)
+    assert chi2_quantile(0.5, 3) == pytest.approx(2.365974, rel=0.01)  # Wilson-Hilferty
+    assert chi2_quantile(0.5, 15) == pytest.approx(14.338860, rel=0.01)
