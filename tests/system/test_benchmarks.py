@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -17,6 +18,8 @@ from lislam_cli.config.runconfig import DEFAULT_GAINS
 from lislam_cli.core import jit, so3
 from lislam_cli.observer import reference
 from lislam_cli.observer.gains import ROS_GRAVITY
+from lislam_cli.sim.devset import dev_case, simulate_dev
+from lislam_cli.smoother.problem import SmootherInput
 from tests.benchmark_modules import load
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -370,3 +373,49 @@ def test_devset_case_seed_draws_other_logs(tmp_path: Path) -> None:
         "euroc-v102-s7-layout18",
         "euroc-v102-rotation-5deg-s7-layout18",
     }  # the held-out sparse layouts are seeded anew too
+
+
+def test_smoother_truth_puts_the_truth_in_the_smoothers_start() -> None:
+    """``benchmarks/smoother_truth.py``: the smoother's input with the observer's estimate
+    replaced by the truth at every IMU stamp, the true map (landmarks the truth has) and
+    the simulator's initial biases; the log itself untouched."""
+    st = _load_benchmark("smoother_truth")
+    sim = simulate_dev(dev_case("car", 0, 5.0))
+    stamps = sim.imu_stamps[:50]
+    n = len(stamps)
+    ids = np.array([int(sim.true_map.ids[0]), 10_000], dtype=np.int64)
+    data = SmootherInput(
+        imu_stamps=stamps, gyro=np.zeros((n, 3)), accel=np.zeros((n, 3)),
+        est_R=np.broadcast_to(np.eye(3), (n, 3, 3)).copy(), est_v=np.zeros((n, 3)),
+        est_x=np.zeros((n, 3)), frame_stamps=stamps[:1], det_frame=np.zeros(0, dtype=np.intp),
+        det_ids=np.zeros(0, dtype=np.int64), det_y=np.zeros((0, 3)), map_ids=ids,
+        map_p=np.ones((2, 3)), gyro_bias=np.zeros(3), accel_bias=np.zeros(3),
+        gravity=np.array([0.0, 0.0, -9.81]),
+    )  # fmt: skip
+    out = st.from_truth(data, sim)
+    truth = sim.truth(stamps)
+    assert np.array_equal(out.est_R, truth.R)
+    assert np.array_equal(out.est_v, truth.v)
+    assert np.array_equal(out.est_x, truth.x)
+    assert np.array_equal(out.map_p[0], sim.true_map.positions[0])
+    assert np.array_equal(out.map_p[1], np.ones(3))  # not in the true map: kept
+    assert np.array_equal(out.gyro_bias, sim.scenario.imu.gyro_bias)
+    assert np.array_equal(out.accel_bias, sim.scenario.imu.accel_bias)
+    assert np.array_equal(out.gyro, data.gyro)
+    assert np.array_equal(data.est_x, np.zeros((n, 3)))
+
+
+@pytest.mark.slow
+def test_smoother_truth_reaches_the_same_minimum(tmp_path: Path) -> None:
+    """The script end to end on a shortened car log: the smoother started from the
+    observer and from the truth end at the same cost (the model's least-squares estimate)."""
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "smoother_truth.py"), "--out",
+         str(tmp_path), "--cases", "car", "--duration", "20", "--realdata", str(tmp_path)],
+        capture_output=True, text=True, timeout=900, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = json.loads((tmp_path / "smoother_truth.json").read_text())
+    costs = {r["start"]: r["cost"] for r in rows}
+    assert set(costs) == {"observer", "truth"}
+    assert costs["truth"] == pytest.approx(costs["observer"], rel=1e-3)
