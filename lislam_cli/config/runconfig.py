@@ -61,7 +61,6 @@ DEFAULT_BIAS = BiasSettings(
     gyro_max=0.2,
     accel_max=0.5,
     settle=0.1,
-    rot_after=5.0,
     decay=30.0,
     decay_floor=0.05,
     decay_after=15.0,
@@ -236,6 +235,12 @@ def _fractions_and_rates(
 
 
 def _bias(data: Mapping[str, Any]) -> BiasSettings:
+    if "rot_after" in data:
+        raise ConfigError(
+            "config key observer.bias.rot_after was removed: the k_rot step now runs from the "
+            "first frame that updates the biases (as rot_after: 0 did); its delay was not "
+            "needed on the development set (docs/robustness.md)"
+        )
     names = tuple(f.name for f in dataclasses.fields(BiasSettings))
     values = _fractions_and_rates("observer.bias", data, names, DEFAULT_BIAS, ("decay_floor",))
     if values["rot_window"] > 0.0 and values["rot_ref"] <= 0.0:

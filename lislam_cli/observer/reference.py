@@ -83,8 +83,6 @@ class BiasSettings:
     excitation (a recursive least-squares gain): ``G = w^2 (E + w^2 I)^-1``,
     ``w = rot_ref`` [rad/s], ``E`` the information of the horizontal-bias regression
     averaged over ``rot_window``; 0: ``G = I``, the plain gradient step.
-    ``rot_after`` [s]: the ``k_rot`` step starts once ``elapsed >= rot_after`` (the
-    bad-start transient, where its quasi-static regression does not hold, is skipped).
     ``decay`` [s] > 0: every bias gain is multiplied by
     ``max(decay_floor, decay / (decay + max(0, elapsed - decay_after)))`` — the gain of
     a running estimate of a constant (Robbins-Monro), so that the parasitic innovations
@@ -103,7 +101,6 @@ class BiasSettings:
     settle: float = 0.0
     rot_window: float = 0.0
     rot_ref: float = 0.5
-    rot_after: float = 0.0
     decay: float = 0.0
     decay_floor: float = 0.0
     decay_after: float = 0.0
@@ -417,12 +414,11 @@ def _update_biases(
         d = settings.gravity.d
         along = d * float(d @ mean)
         step = np.cross(rate, R_new.T @ (mean - along))
-        k_rot = bias.k_rot if state.elapsed >= bias.rot_after else 0.0
         if bias.rot_window > 0.0:
             excitation = _excitation(excitation, rate, d_body, h_frame, bias.rot_window)
             lam = bias.rot_ref**2
             step = lam * np.linalg.solve(excitation + lam * np.eye(3), step)
-        b_a = state.b_a + h * bias.k_accel * (R_new.T @ along) - h * k_rot * step
+        b_a = state.b_a + h * bias.k_accel * (R_new.T @ along) - h * bias.k_rot * step
     else:
         b_a = state.b_a + h * bias.k_accel * (R_new.T @ mean)
     return _clamp(b_g, bias.gyro_max), _clamp(b_a, bias.accel_max), excitation

@@ -113,6 +113,7 @@ def test_false_switches_an_extension_off() -> None:
         ({"observer": {"bias": {"k_tilt": -1}}}, r"observer\.bias\.k_tilt must be >= 0"),
         ({"observer": {"bias": {"decay_floor": 2}}}, r"observer\.bias\.decay_floor must be <= 1"),
         ({"observer": {"bias": {"rot_window": 1, "rot_ref": 0}}}, r"rot_ref must be > 0"),
+        ({"observer": {"bias": {"rot_after": 0}}}, r"observer\.bias\.rot_after was removed"),
         ({"observer": {"gate": {"reinit_after": 0}}}, r"reinit_after must be an integer >= 1"),
         ({"observer": {"gate": {"factor": -1}}}, r"factor and min_distance must be >= 0"),
         ({"observer": {"warmup": -1}}, r"observer\.warmup must be >= 0"),

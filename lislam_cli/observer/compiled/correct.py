@@ -91,7 +91,7 @@ P_K_TILT, P_K_YAW, P_K_MAP, P_K_ACCEL, P_K_ROT = (
     _INDEX[n] for n in ("k_tilt", "k_yaw", "k_map", "k_accel", "k_rot")
 )
 P_GYRO_MAX, P_ACCEL_MAX, P_SETTLE = (_INDEX[n] for n in ("gyro_max", "accel_max", "settle"))
-P_ROT_WINDOW, P_ROT_REF, P_ROT_AFTER = (_INDEX[n] for n in ("rot_window", "rot_ref", "rot_after"))
+P_ROT_WINDOW, P_ROT_REF = (_INDEX[n] for n in ("rot_window", "rot_ref"))
 P_DECAY, P_DECAY_FLOOR, P_DECAY_AFTER, P_HOLD = (
     _INDEX[n] for n in ("decay", "decay_floor", "decay_after", "hold")
 )
@@ -431,9 +431,8 @@ def update_biases(
             solve3(A, cr, z)
             for c in range(3):
                 cr[c] = lam * z[c]
-        k_on = k_rot if elapsed >= params[P_ROT_AFTER] else 0.0
         for c in range(3):
-            b_a[c] = b_a[c] + (hb * k_acc) * wv[c] - (hb * k_on) * cr[c]
+            b_a[c] = b_a[c] + (hb * k_acc) * wv[c] - (hb * k_rot) * cr[c]
     else:
         for c in range(3):
             b_a[c] = b_a[c] + (hb * k_acc) * wa[c]
