@@ -176,7 +176,6 @@ def complete(seconds: float) -> None:
             state = fastcorrect.FrameState(
                 R.copy(), np.zeros(3), x.copy(), p.copy(), np.zeros(3), np.zeros(3),
                 np.zeros(n, np.int64), np.zeros(n, np.bool_), np.zeros(1), np.zeros((3, 3)),
-                np.zeros((3, 3)),
             )  # fmt: skip
             frame = fastcorrect.FrameInput(ids, y, np.zeros(n, np.bool_), 0.05)
             out = fastcorrect.FrameOutput(np.zeros((n, 3)), np.zeros(n, np.bool_), np.zeros(3))

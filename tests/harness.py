@@ -67,13 +67,13 @@ def flags(state: ObserverState) -> NDArray[np.bool_]:
     return np.zeros(len(state.ids), np.bool_)
 
 
-#: The float arrays of ``ObserverState`` compared to ``tol`` (the excitation has its own).
+#: The float arrays of ``ObserverState`` compared to ``tol``.
 STATE_FLOATS = ("R", "v", "x", "p", "b_g", "b_a", "R_last")
 
 
 def assert_same_frame(have: FrameOutcome, want: FrameOutcome, k: int, tol: float = TOL) -> None:
     """Two results of one frame (state and ``Correction``) agree: ids, counts and flags
-    exactly, arrays to ``tol`` (scaled), the excitation to ``max(tol, 1e-10)``."""
+    exactly, arrays to ``tol`` (scaled)."""
     (fs, fc), (rs, rc) = have, want
     assert fs.stamp_ns == rs.stamp_ns
     np.testing.assert_array_equal(fs.ids, rs.ids)
@@ -82,12 +82,6 @@ def assert_same_frame(have: FrameOutcome, want: FrameOutcome, k: int, tol: float
     assert fs.elapsed == pytest.approx(rs.elapsed, rel=1e-14, abs=1e-15)
     for name in STATE_FLOATS:
         assert_close(getattr(fs, name), getattr(rs, name), f"frame {k}: state.{name}", tol)
-    # the excitation is built from the body rate vee(A - A^T) / 2h, A = R_last^T R: with
-    # h = 1e-4 s the two rotations differ by ~1e-5 rad, so a 1e-16 difference in A (numpy's
-    # matrix product against the kernel's sums) is ~1e-11 in the rate; found by hypothesis
-    # (SUM form, k_rot 1, rot_window 4.7 s, seed 0: 5e-12 in one frame, decay off)
-    excitation_tol = max(tol, 1e-10)
-    assert_close(fs.excitation, rs.excitation, f"frame {k}: state.excitation", excitation_tol)
     assert fc.stamp_ns == rc.stamp_ns
     assert fc.h == rc.h, f"frame {k}: h"
     for name in ("ids", "new_ids", "rejected_ids"):

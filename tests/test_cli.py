@@ -211,7 +211,6 @@ def test_readme_config_example_is_the_defaults() -> None:
         ("observer:\n  warmup: -1\n", "observer.warmup"),
         ("observer:\n  warmup: soon\n", "observer.warmup"),
         ("observer:\n  bias: {settle: -0.1}\n", "observer.bias.settle"),
-        ("observer:\n  bias: {rot_window: 5, rot_ref: 0}\n", "observer.bias.rot_ref"),
         ("observer:\n  bias: {decay: -1}\n", "observer.bias.decay"),
         ("observer:\n  bias: {decay_floor: 1.5}\n", "observer.bias.decay_floor"),
     ],
@@ -232,15 +231,14 @@ def test_warmup_and_settle_round_trip_and_paper_has_neither() -> None:
     assert paper.bias.settle == 0.0
 
 
-def test_rot_settings_round_trip_and_paper_has_none() -> None:
-    bias = {"rot_window": 4.0, "rot_ref": 0.7}
-    cfg = config_from_dict({"observer": {"bias": bias}})
-    assert (cfg.observer.bias.rot_window, cfg.observer.bias.rot_ref) == (4.0, 0.7)
+def test_k_rot_round_trips_and_paper_has_none() -> None:
+    cfg = config_from_dict({"observer": {"bias": {"k_rot": 4.0}}})
+    assert cfg.observer.bias.k_rot == 4.0
     again = config_from_dict({"observer": cfg.as_dict()["observer"]})
     assert again.observer == cfg.observer
     paper = load_config(ROOT / "sample_logs" / "paper.yaml").observer
     assert not paper.bias.enabled
-    assert paper.bias.rot_window == 0.0
+    assert paper.bias.k_rot == 0.0
 
 
 def test_decay_settings_round_trip() -> None:

@@ -241,10 +241,14 @@ def _bias(data: Mapping[str, Any]) -> BiasSettings:
             "first frame that updates the biases (as rot_after: 0 did); its delay was not "
             "needed on the development set (docs/robustness.md)"
         )
+    for key in ("rot_window", "rot_ref", "k_yaw"):
+        if key in data:
+            raise ConfigError(
+                f"config key observer.bias.{key} was removed (issue 15 item 4): it was off by "
+                "default and never adopted (docs/observer.md, section 5)"
+            )
     names = tuple(f.name for f in dataclasses.fields(BiasSettings))
     values = _fractions_and_rates("observer.bias", data, names, DEFAULT_BIAS, ("decay_floor",))
-    if values["rot_window"] > 0.0 and values["rot_ref"] <= 0.0:
-        raise ConfigError("config key observer.bias.rot_ref must be > 0 when rot_window > 0")
     return BiasSettings(**values)
 
 

@@ -215,7 +215,7 @@ class BlockEstimator:
         s = ObserverState(
             int(c.clock[0]), c.R.copy(), c.v.copy(), c.x.copy(), np.array(c.ids, dtype=np.int64),
             c.p[:n].copy(), c.b[:3].copy(), c.b[3:].copy(), c.rejected[:n].copy(),
-            c.provisional[:n].copy(), float(c.elapsed[0]), c.R_last.copy(), c.excitation.copy(),
+            c.provisional[:n].copy(), float(c.elapsed[0]), c.R_last.copy(),
         )  # fmt: skip
         return s, (c.inp.copy() if c.clock[3] else None), int(c.clock[1])
 
@@ -226,7 +226,7 @@ class BlockEstimator:
         """Carry on from another estimate (R, v, x, biases ``b = (b_g, b_a)`` and the map
         ``ids``/``p``, whose first rows are the observer's landmarks in its order) at
         ``stamp_ns`` with the IMU input ``held``; the observer's own bookkeeping (gating,
-        warm-up, elapsed time, excitation) is kept, new landmarks start as fresh ones."""
+        warm-up, elapsed time) is kept, new landmarks start as fresh ones."""
         old, _, _ = self.state()
         n_old = len(old.ids)
         if not np.array_equal(np.asarray(ids[:n_old]), old.ids):
@@ -347,7 +347,6 @@ class _Compiled:
         self.provisional = np.zeros(16, dtype=np.bool_)
         self.elapsed = np.zeros(1)  # the sum of the correction durations [s]
         self.R_last = np.zeros((3, 3))  # R after the last correction (zeros: none yet)
-        self.excitation = np.zeros((3, 3))  # the k_rot regression's averaged information
         self.ids: list[int] = []
         self.rows: dict[int, int] = {}
 
@@ -394,7 +393,7 @@ class _Compiled:
         )  # fmt: skip
         state = compiled.BlockState(
             self.R, self.v, self.x, self.p, self.b, self.rejected, self.provisional, self.elapsed,
-            self.R_last, self.excitation, self.inp, self.clock,
+            self.R_last, self.inp, self.clock,
         )  # fmt: skip
         arrays = compiled.BlockOutput(
             out.imu_R, out.imu_v, out.imu_x, out.query_R, out.query_v, out.query_x,

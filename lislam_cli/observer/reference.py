@@ -71,7 +71,7 @@ class BiasSettings:
     """IMU bias estimation (``docs/observer.md``, section 5); all zero: the paper.
 
     ``k_tilt`` [1/s] integrates the paper's own attitude correction (in the body frame)
-    into the gyro bias, ``k_yaw`` [1/s] the map misalignment about gravity, ``k_accel``
+    into the gyro bias, ``k_map`` [1/s] the map misalignment, ``k_accel``
     [1/s^2] the mean innovation into the accelerometer bias. ``k_rot`` [1/s^2] > 0
     attributes the horizontal accelerometer bias by its correlation with the body
     rotation, ``omega_b x R^T s_h / m``, and ``k_accel`` then integrates the component of
@@ -79,10 +79,6 @@ class BiasSettings:
     to ``gyro_max`` [rad/s] and ``accel_max`` [m/s^2] (anti-windup). ``settle`` [m]: a
     frame whose RMS innovation ``rho`` exceeds it integrates for ``h (settle/rho)^2``
     only, so the transient of a bad start does not wind the integrators up; 0: off.
-    ``rot_window`` [s] > 0 normalises the ``k_rot`` step by the recent rotation
-    excitation (a recursive least-squares gain): ``G = w^2 (E + w^2 I)^-1``,
-    ``w = rot_ref`` [rad/s], ``E`` the information of the horizontal-bias regression
-    averaged over ``rot_window``; 0: ``G = I``, the plain gradient step.
     ``decay`` [s] > 0: every bias gain is multiplied by
     ``max(decay_floor, decay / (decay + max(0, elapsed - decay_after)))`` — the gain of
     a running estimate of a constant (Robbins-Monro), so that the parasitic innovations
@@ -92,15 +88,12 @@ class BiasSettings:
     """
 
     k_tilt: float = 0.0
-    k_yaw: float = 0.0
     k_map: float = 0.0
     k_accel: float = 0.0
     k_rot: float = 0.0
     gyro_max: float = 0.2
     accel_max: float = 0.5
     settle: float = 0.0
-    rot_window: float = 0.0
-    rot_ref: float = 0.5
     decay: float = 0.0
     decay_floor: float = 0.0
     decay_after: float = 0.0
@@ -108,13 +101,7 @@ class BiasSettings:
 
     @property
     def enabled(self) -> bool:
-        return (
-            self.k_tilt > 0.0
-            or self.k_yaw > 0.0
-            or self.k_map > 0.0
-            or self.k_accel > 0.0
-            or self.k_rot > 0.0
-        )
+        return self.k_tilt > 0.0 or self.k_map > 0.0 or self.k_accel > 0.0 or self.k_rot > 0.0
 
 
 @dataclass(frozen=True)
@@ -174,8 +161,7 @@ class ObserverState:
     the landmarks were discovered. ``rejected`` (gating) and ``provisional`` (warm-up)
     are aligned with ``ids``; ``elapsed`` [s] is the sum of the correction durations ``h``;
     ``R_last`` is ``R^`` after the last correction with ``h > 0`` (zeros: none yet), from
-    which the bias update ``k_rot`` takes the body rate; ``excitation`` (3, 3, body frame)
-    is the averaged information of that update's regression (``rot_window``).
+    which the bias update ``k_rot`` takes the body rate.
     """
 
     stamp_ns: int
@@ -190,7 +176,6 @@ class ObserverState:
     provisional: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=np.bool_))
     elapsed: float = 0.0
     R_last: Array = field(default_factory=lambda: np.zeros((3, 3)))
-    excitation: Array = field(default_factory=lambda: np.zeros((3, 3)))
 
     def landmark_index(self) -> dict[int, int]:
         """Map from landmark id to its row in ``p``."""
@@ -383,45 +368,32 @@ def _update_biases(
     rows: NDArray[np.intp],
     h: float,
     settings: ObserverSettings,
-) -> tuple[Array, Array, Array]:
-    """The integral actions of ``docs/observer.md`` section 5, clamped; and the new
-    ``excitation`` (``rot_window``)."""
+) -> tuple[Array, Array]:
+    """The integral actions of ``docs/observer.md`` section 5, clamped."""
     bias = settings.bias
     if not bias.enabled:
-        return state.b_g, state.b_a, state.excitation
+        return state.b_g, state.b_a
     s = r.sum(axis=0)
     rate = _body_rate(state, h) if bias.k_rot > 0.0 else np.zeros(3)
-    h_frame = h
     if bias.settle > 0.0:
         rho2 = float(np.mean(np.sum(r * r, axis=1)))
         if rho2 > bias.settle**2:
             h = h * bias.settle**2 / rho2
     h = 0.0 if state.elapsed < bias.hold else h * _decay(bias, state.elapsed)
-    d_body = R_new.T @ settings.gravity.d
     eps = np.zeros(3)
-    if bias.k_yaw > 0.0 or bias.k_map > 0.0:
+    if bias.k_map > 0.0:
         eps = _misalignment(y, (state.p[rows] - state.x) @ state.R)
-    b_g = (
-        state.b_g
-        - h * bias.k_tilt * (R_new.T @ omega)
-        + h * bias.k_yaw * float(eps @ d_body) * d_body
-        + h * bias.k_map * eps
-    )
+    b_g = state.b_g - h * bias.k_tilt * (R_new.T @ omega) + h * bias.k_map * eps
     mean = s / len(rows)
-    excitation = state.excitation
     if bias.k_rot > 0.0:
-        # horizontal: -k_rot G omega_b x R^T s_h; along gravity: the mean innovation
+        # horizontal: -k_rot omega_b x R^T s_h; along gravity: the mean innovation
         d = settings.gravity.d
         along = d * float(d @ mean)
         step = np.cross(rate, R_new.T @ (mean - along))
-        if bias.rot_window > 0.0:
-            excitation = _excitation(excitation, rate, d_body, h_frame, bias.rot_window)
-            lam = bias.rot_ref**2
-            step = lam * np.linalg.solve(excitation + lam * np.eye(3), step)
         b_a = state.b_a + h * bias.k_accel * (R_new.T @ along) - h * bias.k_rot * step
     else:
         b_a = state.b_a + h * bias.k_accel * (R_new.T @ mean)
-    return _clamp(b_g, bias.gyro_max), _clamp(b_a, bias.accel_max), excitation
+    return _clamp(b_g, bias.gyro_max), _clamp(b_a, bias.accel_max)
 
 
 def _decay(bias: BiasSettings, elapsed: float) -> float:
@@ -430,18 +402,6 @@ def _decay(bias: BiasSettings, elapsed: float) -> float:
         return 1.0
     since = max(elapsed - bias.decay_after, 0.0)
     return max(bias.decay / (bias.decay + since), bias.decay_floor)
-
-
-def _excitation(E: Array, rate: Array, d_body: Array, h: float, window: float) -> Array:
-    """``E + alpha (H^T H - E)``, ``alpha = 1 - exp(-h / window)``: the information of the
-    horizontal-bias regression ``H = P_h [omega_b]x`` (``P_h = I - d_b d_b^T``, body frame)
-    averaged over ``window``; ``H^T H = |w|^2 I - w w^T - u u^T``, ``u = d_b x w``.
-    """
-    u = np.cross(d_body, rate)
-    hth = float(rate @ rate) * np.eye(3) - np.outer(rate, rate) - np.outer(u, u)
-    alpha = 1.0 - np.exp(-h / window)
-    out: Array = E + alpha * (hth - E)
-    return out
 
 
 def _body_rate(state: ObserverState, h: float) -> Array:
@@ -515,7 +475,7 @@ def correct(
     w_p = np.zeros_like(state.p)
     w_p[rows] = gains.k_p * r
     R_new = Q @ state.R
-    b_g, b_a, excitation = _update_biases(state, R_new, omega, r, y, rows, h, settings)
+    b_g, b_a = _update_biases(state, R_new, omega, r, y, rows, h, settings)
     new = replace(
         state,
         R=R_new,
@@ -526,6 +486,5 @@ def correct(
         b_a=b_a,
         elapsed=state.elapsed + h,
         R_last=R_new,
-        excitation=excitation,
     )
     return new, Correction(state.stamp_ns, ids, r_all, omega, h, new_ids, rejected_ids)

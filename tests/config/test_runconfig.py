@@ -29,7 +29,7 @@ CUSTOM: dict[str, Any] = {
         "form": "sum",
         "landmark_init": "zero",
         "max_correction_dt": 0.05,
-        "bias": {"k_tilt": 0.2, "k_rot": 4.0, "rot_window": 3.0, "decay_floor": 0.1},
+        "bias": {"k_tilt": 0.2, "k_rot": 4.0, "settle": 0.05, "decay_floor": 0.1},
         "gate": {"factor": 4.0, "min_distance": 0.3, "reinit_after": 2},
         "warmup": 2.0,
         "prepass": {"duration": 30.0, "hold": 2.0, "average": 0.5},
@@ -69,7 +69,7 @@ def test_every_key_is_read() -> None:
     assert (obs.form, obs.landmark_init) == (ObserverForm.SUM, LandmarkInit.ZERO)
     assert obs.max_correction_dt == 0.05
     assert obs.bias == dataclasses.replace(
-        DEFAULT_BIAS, k_tilt=0.2, k_rot=4.0, rot_window=3.0, decay_floor=0.1
+        DEFAULT_BIAS, k_tilt=0.2, k_rot=4.0, settle=0.05, decay_floor=0.1
     )
     assert obs.gate == GateSettings(4.0, 0.3, 2)
     assert (obs.warmup, obs.prepass.duration, obs.prepass.average) == (2.0, 30.0, 0.5)
@@ -112,8 +112,10 @@ def test_false_switches_an_extension_off() -> None:
         ({"observer": {"max_correction_dt": 0}}, r"max_correction_dt must be > 0"),
         ({"observer": {"bias": {"k_tilt": -1}}}, r"observer\.bias\.k_tilt must be >= 0"),
         ({"observer": {"bias": {"decay_floor": 2}}}, r"observer\.bias\.decay_floor must be <= 1"),
-        ({"observer": {"bias": {"rot_window": 1, "rot_ref": 0}}}, r"rot_ref must be > 0"),
         ({"observer": {"bias": {"rot_after": 0}}}, r"observer\.bias\.rot_after was removed"),
+        ({"observer": {"bias": {"rot_window": 0}}}, r"observer\.bias\.rot_window was removed"),
+        ({"observer": {"bias": {"rot_ref": 0.5}}}, r"observer\.bias\.rot_ref was removed"),
+        ({"observer": {"bias": {"k_yaw": 0}}}, r"observer\.bias\.k_yaw was removed"),
         ({"observer": {"gate": {"reinit_after": 0}}}, r"reinit_after must be an integer >= 1"),
         ({"observer": {"gate": {"factor": -1}}}, r"factor and min_distance must be >= 0"),
         ({"observer": {"warmup": -1}}, r"observer\.warmup must be >= 0"),

@@ -308,9 +308,7 @@ def test_gate_reinitialises_a_landmark_that_moved() -> None:
 
 def test_bias_estimates_are_clamped_and_enter_propagation() -> None:
     state, y = _frame_state()
-    bias = BiasSettings(
-        k_tilt=1.0, k_yaw=1.0, k_map=1.0, k_accel=100.0, gyro_max=0.01, accel_max=0.02
-    )
+    bias = BiasSettings(k_tilt=1.0, k_map=1.0, k_accel=100.0, gyro_max=0.01, accel_max=0.02)
     settings_ = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=bias)
     shifted = y + np.array([0.5, -0.3, 0.2])
     new, _ = correct(state, state.ids, shifted, 0.1, settings_)
@@ -461,43 +459,6 @@ def test_k_rot_attributes_the_horizontal_innovation_by_the_body_rate(
     assert np.linalg.norm(step) > 0.0
 
 
-@settings(max_examples=30, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.floats(0.1, 30.0), st.floats(0.05, 2.0), st.floats(0.5, 20.0))
-def test_rot_window_scales_the_k_rot_step_by_the_excitation(
-    seed: int, k_rot: float, ref: float, window: float
-) -> None:
-    """``rot_window > 0``: ``E <- E + alpha (H^T H - E)``, ``alpha = 1 - exp(-h/window)``,
-    ``H^T H = |w|^2 I - w w^T - u u^T`` (``u = d_b x w``, ``d_b = R^T d``: ``H = P_h [w]x``),
-    and the horizontal step is ``w_ref^2 (E + w_ref^2 I)^-1`` times the plain one."""
-    rng = np.random.default_rng(seed)
-    state, y = _frame_state()
-    phi = rng.normal(size=3) * 0.05
-    E0 = rng.normal(size=(3, 3)) * 0.1
-    E0 = E0 @ E0.T
-    state = replace(state, R_last=state.R @ so3.exp(-phi), excitation=E0)
-    shifted = y + rng.normal(size=y.shape) * 0.05
-    plain = BiasSettings(k_rot=k_rot, gyro_max=1e9, accel_max=1e9)
-    norm = replace(plain, rot_window=window, rot_ref=ref)
-    h = 0.05
-    a, _ = correct(
-        state, state.ids, shifted, h, ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=plain)
-    )
-    b, _ = correct(
-        state, state.ids, shifted, h, ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=norm)
-    )
-    assert np.array_equal(a.excitation, E0)  # rot_window = 0: the state is left alone
-    angle = float(np.linalg.norm(phi))
-    rate = np.sin(angle) * phi / angle / h
-    d_b = b.R.T @ ROS_GRAVITY.d
-    P_h = np.eye(3) - np.outer(d_b, d_b)
-    H = P_h @ so3.hat(rate)
-    alpha = 1.0 - np.exp(-h / window)
-    E = E0 + alpha * (H.T @ H - E0)
-    assert np.allclose(b.excitation, E, rtol=1e-9, atol=1e-14)
-    G = ref**2 * np.linalg.inv(E + ref**2 * np.eye(3))
-    assert np.allclose(b.b_a - state.b_a, G @ (a.b_a - state.b_a), rtol=1e-9, atol=1e-15)
-
-
 @settings(max_examples=20, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.floats(0.0, 100.0))
 def test_k_rot_step_has_no_start_time(seed: int, elapsed: float) -> None:
@@ -552,12 +513,12 @@ def test_decay_scales_every_bias_step(
 @given(st.integers(0, 2**32 - 1), st.floats(0.01, 10.0))
 def test_hold_keeps_the_biases_until_it_ends(seed: int, hold: float) -> None:
     """``hold``: no bias update while ``elapsed < hold``, the unheld one from then on;
-    the robot, the map and the excitation are not affected."""
+    the robot and the map are not affected."""
     rng = np.random.default_rng(seed)
     state, y = _frame_state()
     state = replace(state, R_last=state.R @ so3.exp(rng.normal(size=3) * 0.05))
     shifted = y + rng.normal(size=y.shape) * 0.05
-    free = BiasSettings(k_tilt=0.5, k_map=0.3, k_accel=2.0, k_rot=5.0, rot_window=2.0)
+    free = BiasSettings(k_tilt=0.5, k_map=0.3, k_accel=2.0, k_rot=5.0)
     on = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=replace(free, hold=hold))
     off = replace(on, bias=free)
     early = replace(state, elapsed=0.99 * hold)
@@ -566,7 +527,7 @@ def test_hold_keeps_the_biases_until_it_ends(seed: int, hold: float) -> None:
     assert np.array_equal(held.b_g, state.b_g)
     assert np.array_equal(held.b_a, state.b_a)
     assert not np.array_equal(moved.b_a, state.b_a)
-    for name in ("R", "v", "x", "p", "excitation"):
+    for name in ("R", "v", "x", "p"):
         assert np.array_equal(getattr(held, name), getattr(moved, name))
     late = replace(state, elapsed=hold)
     a, _ = correct(late, state.ids, shifted, 0.05, on)

@@ -72,7 +72,6 @@ class BlockState(NamedTuple):
     provisional: Bools
     elapsed: Array
     R_last: Array
-    excitation: Array
     inp: Array  # (6,) the held input: gyro, accel
     clock: Ints  # (4,) stamp, last correction stamp, started, have input
 
@@ -185,7 +184,7 @@ def kernel(
             status, h_used = correct_frame(
                 FrameState(
                     R, v, x, p[:n], b[0:3], b[3:6], state.rejected[:n], state.provisional[:n],
-                    state.elapsed, state.R_last, state.excitation,
+                    state.elapsed, state.R_last,
                 ),
                 FrameInput(events.det_rows[lo:hi], events.det_y[lo:hi], events.det_new[lo:hi], h),
                 params,

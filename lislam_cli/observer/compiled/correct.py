@@ -87,11 +87,8 @@ BIAS_FIELDS = tuple(f.name for f in fields(BiasSettings))
 _INDEX = {name: i for i, name in enumerate(_HEAD + BIAS_FIELDS)}
 P_FORM, P_K_R, P_K_V, P_K_X, P_K_P, P_G, P_INIT = (_INDEX[n] for n in _HEAD[:7])
 P_GATE_FACTOR, P_GATE_MIN, P_GATE_REINIT, P_WARMUP = (_INDEX[n] for n in _HEAD[7:])
-P_K_TILT, P_K_YAW, P_K_MAP, P_K_ACCEL, P_K_ROT = (
-    _INDEX[n] for n in ("k_tilt", "k_yaw", "k_map", "k_accel", "k_rot")
-)
+P_K_TILT, P_K_MAP, P_K_ACCEL, P_K_ROT = (_INDEX[n] for n in ("k_tilt", "k_map", "k_accel", "k_rot"))
 P_GYRO_MAX, P_ACCEL_MAX, P_SETTLE = (_INDEX[n] for n in ("gyro_max", "accel_max", "settle"))
-P_ROT_WINDOW, P_ROT_REF = (_INDEX[n] for n in ("rot_window", "rot_ref"))
 P_DECAY, P_DECAY_FLOOR, P_DECAY_AFTER, P_HOLD = (
     _INDEX[n] for n in ("decay", "decay_floor", "decay_after", "hold")
 )
@@ -130,7 +127,6 @@ class FrameState(NamedTuple):
     provisional: Bools  # (N,) warm-up flags
     elapsed: Array  # (1,) the sum of the correction durations [s]
     R_last: Array  # (3, 3) R after the last correction with h > 0 (zeros: none yet)
-    excitation: Array  # (3, 3) the averaged information of the k_rot regression
 
 
 class FrameInput(NamedTuple):
@@ -333,24 +329,6 @@ def _misalignment(state: FrameState, frame: FrameInput, keep: Bools, m: int, eps
 
 
 @jit
-def _excitation(
-    E: Array, rate: Array, db: Array, h: float, window: float, lam: float, A: Array
-) -> None:
-    """``reference._excitation``, in place on ``E``; ``A = E + lam I`` for the gain."""
-    u = np.empty(3)  # d_b x omega_b
-    u[0] = db[1] * rate[2] - db[2] * rate[1]
-    u[1] = db[2] * rate[0] - db[0] * rate[2]
-    u[2] = db[0] * rate[1] - db[1] * rate[0]
-    w2 = rate[0] * rate[0] + rate[1] * rate[1] + rate[2] * rate[2]
-    alpha = 1.0 - np.exp(-h / window)
-    for a in range(3):
-        for b in range(3):
-            hth = (w2 if a == b else 0.0) - rate[a] * rate[b] - u[a] * u[b]
-            E[a, b] = E[a, b] + alpha * (hth - E[a, b])
-            A[a, b] = E[a, b] + (lam if a == b else 0.0)
-
-
-@jit
 def _clamp(vec: Array, lim: float) -> None:
     """``reference._clamp``, in place."""
     nrm = np.sqrt(vec[0] * vec[0] + vec[1] * vec[1] + vec[2] * vec[2])
@@ -373,12 +351,10 @@ def update_biases(
     Rn: Array,
 ) -> None:
     """``reference._update_biases`` from the estimate before the correction (``Rn``: the
-    corrected attitude): ``b_g``, ``b_a`` and ``excitation`` in place."""
-    k_tilt, k_yaw, k_map, k_acc = (
-        params[P_K_TILT], params[P_K_YAW], params[P_K_MAP], params[P_K_ACCEL]
-    )  # fmt: skip
+    corrected attitude): ``b_g`` and ``b_a`` in place."""
+    k_tilt, k_map, k_acc = params[P_K_TILT], params[P_K_MAP], params[P_K_ACCEL]
     k_rot = params[P_K_ROT]
-    if not (k_tilt > 0.0 or k_yaw > 0.0 or k_map > 0.0 or k_acc > 0.0 or k_rot > 0.0):
+    if not (k_tilt > 0.0 or k_map > 0.0 or k_acc > 0.0 or k_rot > 0.0):
         return
     h, elapsed, r, keep = frame.h, state.elapsed[0], out.r, out.keep
     rate = _body_rate(state.R_last, state.R, h) if k_rot > 0.0 else np.zeros(3)
@@ -397,20 +373,17 @@ def update_biases(
         hb = 0.0
     if params[P_DECAY] > 0.0:
         hb = hb * _decay(params, elapsed)
-    db = np.empty(3)  # R_new^T d
     wt = np.empty(3)  # R_new^T omega
     wa = np.empty(3)  # R_new^T s / m
     for c in range(3):
-        db[c] = Rn[0, c] * d[0] + Rn[1, c] * d[1] + Rn[2, c] * d[2]
         wt[c] = Rn[0, c] * omega[0] + Rn[1, c] * omega[1] + Rn[2, c] * omega[2]
         wa[c] = Rn[0, c] * (s[0] / m) + Rn[1, c] * (s[1] / m) + Rn[2, c] * (s[2] / m)
     eps = np.zeros(3)
-    if (k_yaw > 0.0 or k_map > 0.0) and m >= 2:
+    if k_map > 0.0 and m >= 2:
         _misalignment(state, frame, keep, m, eps)
     b_g, b_a = state.b_g, state.b_a
-    yaw = (hb * k_yaw) * (eps[0] * db[0] + eps[1] * db[1] + eps[2] * db[2])
     for c in range(3):
-        b_g[c] = b_g[c] - (hb * k_tilt) * wt[c] + yaw * db[c] + (hb * k_map) * eps[c]
+        b_g[c] = b_g[c] - (hb * k_tilt) * wt[c] + (hb * k_map) * eps[c]
     if k_rot > 0.0:  # along gravity: the mean innovation; horizontal: the rotation
         ds = (d[0] * s[0] + d[1] * s[1] + d[2] * s[2]) / m
         wv = np.empty(3)  # R_new^T (d d.s/m)
@@ -422,15 +395,6 @@ def update_biases(
         cr[0] = rate[1] * wh[2] - rate[2] * wh[1]
         cr[1] = rate[2] * wh[0] - rate[0] * wh[2]
         cr[2] = rate[0] * wh[1] - rate[1] * wh[0]
-        window = params[P_ROT_WINDOW]
-        if window > 0.0:  # the excitation, then cr = w^2 (E + w^2 I)^-1 cr
-            lam = params[P_ROT_REF] ** 2
-            A = np.empty((3, 3))
-            _excitation(state.excitation, rate, db, h, window, lam, A)
-            z = np.zeros(3)
-            solve3(A, cr, z)
-            for c in range(3):
-                cr[c] = lam * z[c]
         for c in range(3):
             b_a[c] = b_a[c] + (hb * k_acc) * wv[c] - (hb * k_rot) * cr[c]
     else:
@@ -552,7 +516,7 @@ def correct_frame_tuples(
 #: The compiled helpers of :func:`correct_frame` (their disk caches follow ``SOURCES``).
 HELPERS = (
     _rotated, add_landmarks, end_warmup, innovations, gate, effective_gains, v_z_columns,
-    _body_rate, _decay, _misalignment, _excitation, _clamp, update_biases, apply_correction,
+    _body_rate, _decay, _misalignment, _clamp, update_biases, apply_correction,
     _advance, correct_frame, correct_frame_tuples,
 )  # fmt: skip
 
@@ -572,8 +536,7 @@ def correct_frame_kernel() -> Callable[..., tuple[int, float]]:
     ``state`` (:class:`FrameState`: ``R`` (3, 3), ``v, x, b_g, b_a`` (3), ``p`` (N, 3),
     ``rejected`` (N,) int64, ``provisional`` (N,) bool (the warm-up flags), ``elapsed``
     (1,) (the sum of the correction durations), ``R_last`` (3, 3) (``R`` after the last
-    correction with ``h > 0``, zeros before) and ``excitation`` (3, 3) (the averaged
-    information of the ``k_rot`` regression)) in place. ``frame`` (:class:`FrameInput`):
+    correction with ``h > 0``, zeros before)) in place. ``frame`` (:class:`FrameInput`):
     ``rows`` (m,) int64 are the rows of ``p`` measured at ``y`` (m, 3), body frame;
     ``new`` (m,) marks the landmarks first seen in this frame (the caller has grown
     ``p``, ``rejected`` and ``provisional`` for them), which the kernel initialises first,
@@ -633,7 +596,6 @@ def correct_state(
     provisional = np.concatenate([np.asarray(flags, dtype=np.bool_), np.zeros(grow, np.bool_)])
     elapsed = np.array([state.elapsed], dtype=np.float64)
     R_last = np.array(state.R_last, dtype=np.float64).reshape(3, 3)
-    excitation = np.array(state.excitation, dtype=np.float64).reshape(3, 3)
     R = np.array(state.R, dtype=np.float64)
     v = np.array(state.v, dtype=np.float64)
     x = np.array(state.x, dtype=np.float64)
@@ -644,7 +606,7 @@ def correct_state(
     keep = np.ones(m_all, dtype=np.bool_)
     omega = np.zeros(3)
     packed = pack_params(settings) if params is None else params
-    arrays = (R, v, x, p, b_g, b_a, rejected, provisional, elapsed, R_last, excitation)
+    arrays = (R, v, x, p, b_g, b_a, rejected, provisional, elapsed, R_last)
     frame = (rows, y, new, float(h))  # plain tuples in FrameState's, FrameInput's and
     out = (r, keep, omega)  # FrameOutput's field order: the fast call from Python
     status, h_used = correct_frame_kernel()(arrays, frame, packed, settings.gravity.d, out)
@@ -669,5 +631,5 @@ def correct_state(
     rejected_ids = ids[~keep]
     if h_used == 0.0:  # every landmark gated out
         return grown, Correction(state.stamp_ns, ids, r, omega, 0.0, new_ids, rejected_ids)
-    after = replace(grown, R=R, v=v, x=x, b_g=b_g, b_a=b_a, excitation=excitation)
+    after = replace(grown, R=R, v=v, x=x, b_g=b_g, b_a=b_a)
     return after, Correction(state.stamp_ns, ids, r, omega, float(h), new_ids, rejected_ids)

@@ -32,7 +32,7 @@ def _args(
     state = block.BlockState(
         np.eye(3), np.zeros(3), np.array([position, 0.0, 0.0]), np.zeros((m, 3)), np.zeros(6),
         np.zeros(m, np.int64), np.zeros(m, np.bool_), np.zeros(1), np.zeros((3, 3)),
-        np.zeros((3, 3)), np.zeros(6), np.zeros(4, np.int64),
+        np.zeros(6), np.zeros(4, np.int64),
     )  # fmt: skip
     out = block.BlockOutput(
         np.zeros((2, 3, 3)), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((1, 3, 3)),

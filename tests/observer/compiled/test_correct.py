@@ -182,12 +182,12 @@ def _settings(draw: st.DrawFn, tame: bool = True) -> ObserverSettings:
         gravity = Gravity(draw(st.floats(1.0, 20.0)), gravity.direction)
     bias = BiasSettings()
     if draw(st.booleans()):
-        on = draw(st.lists(st.booleans(), min_size=4, max_size=4))
+        on = draw(st.lists(st.booleans(), min_size=3, max_size=3))
         value = st.floats(0.01, 5.0)
-        k_tilt, k_yaw, k_map, k_accel = (draw(value) if b else 0.0 for b in on)
+        k_tilt, k_map, k_accel = (draw(value) if b else 0.0 for b in on)
         clamp = draw(st.booleans())  # small limits: the clamps act
         bias = BiasSettings(
-            k_tilt, k_yaw, k_map, k_accel,
+            k_tilt, k_map, k_accel,
             gyro_max=draw(st.floats(1e-4, 0.01)) if clamp else 0.2,
             accel_max=draw(st.floats(1e-4, 0.01)) if clamp else 0.5,
             settle=draw(st.sampled_from([0.0, 0.05, 0.3, 2.0])),  # 0.05: below the noise
@@ -205,13 +205,6 @@ def _settings(draw: st.DrawFn, tame: bool = True) -> ObserverSettings:
     # drawn last, so that the examples drawn before k_rot existed are still drawn
     if draw(st.booleans()):  # the rotation-correlated accelerometer bias (and with it on)
         bias = replace(bias, k_rot=draw(st.floats(0.1, 30.0)))
-    # drawn after k_rot, so that the examples drawn before they existed are still drawn
-    if bias.k_rot > 0.0 and draw(st.booleans()):  # the excitation normalisation
-        bias = replace(
-            bias,
-            rot_window=draw(st.floats(0.05, 10.0)),
-            rot_ref=draw(st.floats(0.05, 2.0)),
-        )
     # drawn last, so that the examples drawn before it existed are still drawn
     if bias.enabled and draw(st.booleans()):  # the decaying bias gains
         bias = replace(
@@ -416,7 +409,7 @@ def test_kernel_called_from_numba_code() -> None:
         state_arrays = fastcorrect.FrameState(
             state.R.copy(), state.v.copy(), state.x.copy(), state.p.copy(), np.zeros(3),
             np.zeros(3), np.zeros(6, np.int64), np.zeros(6, np.bool_), np.zeros(1),
-            np.zeros((3, 3)), np.zeros((3, 3)),
+            np.zeros((3, 3)),
         )  # fmt: skip
         frame = fastcorrect.FrameInput(np.arange(6, dtype=np.int64), y, np.zeros(6, np.bool_), 0.05)
         out = fastcorrect.FrameOutput(np.zeros((6, 3)), np.zeros(6, np.bool_), np.zeros(3))
@@ -429,7 +422,7 @@ def test_kernel_called_from_numba_code() -> None:
     for _ in range(3):
         kernel(from_python, frame2, params, d, out2)
         ref, _ = observer.correct(ref, ref.ids, y, 0.05, settings)
-    for name in ("R", "v", "x", "p", "b_g", "b_a", "R_last", "excitation"):
+    for name in ("R", "v", "x", "p", "b_g", "b_a", "R_last"):
         np.testing.assert_array_equal(getattr(in_numba, name), getattr(from_python, name))
         assert_close(getattr(from_python, name), getattr(ref, name), name)
     np.testing.assert_array_equal(out.r, out2.r)
