@@ -211,6 +211,7 @@ def test_readme_config_example_is_the_defaults() -> None:
         ("observer:\n  warmup: -1\n", "observer.warmup"),
         ("observer:\n  warmup: soon\n", "observer.warmup"),
         ("observer:\n  bias: {settle: -0.1}\n", "observer.bias.settle"),
+        ("observer:\n  bias: {rot_after: -1}\n", "observer.bias.rot_after"),
         ("observer:\n  bias: {decay: -1}\n", "observer.bias.decay"),
         ("observer:\n  bias: {decay_floor: 1.5}\n", "observer.bias.decay_floor"),
     ],
@@ -231,9 +232,9 @@ def test_warmup_and_settle_round_trip_and_paper_has_neither() -> None:
     assert paper.bias.settle == 0.0
 
 
-def test_k_rot_round_trips_and_paper_has_none() -> None:
-    cfg = config_from_dict({"observer": {"bias": {"k_rot": 4.0}}})
-    assert cfg.observer.bias.k_rot == 4.0
+def test_rot_after_round_trips_and_paper_has_none() -> None:
+    cfg = config_from_dict({"observer": {"bias": {"rot_after": 3.0}}})
+    assert cfg.observer.bias.rot_after == 3.0
     again = config_from_dict({"observer": cfg.as_dict()["observer"]})
     assert again.observer == cfg.observer
     paper = load_config(ROOT / "sample_logs" / "paper.yaml").observer

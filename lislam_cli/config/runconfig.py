@@ -61,6 +61,7 @@ DEFAULT_BIAS = BiasSettings(
     gyro_max=0.2,
     accel_max=0.5,
     settle=0.1,
+    rot_after=5.0,
     decay=30.0,
     decay_floor=0.05,
     decay_after=15.0,
@@ -235,12 +236,6 @@ def _fractions_and_rates(
 
 
 def _bias(data: Mapping[str, Any]) -> BiasSettings:
-    if "rot_after" in data:
-        raise ConfigError(
-            "config key observer.bias.rot_after was removed: the k_rot step now runs from the "
-            "first frame that updates the biases (as rot_after: 0 did); its delay was not "
-            "needed on the development set (docs/robustness.md)"
-        )
     for key in ("rot_window", "rot_ref", "k_yaw"):
         if key in data:
             raise ConfigError(

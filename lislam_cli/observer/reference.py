@@ -79,6 +79,8 @@ class BiasSettings:
     to ``gyro_max`` [rad/s] and ``accel_max`` [m/s^2] (anti-windup). ``settle`` [m]: a
     frame whose RMS innovation ``rho`` exceeds it integrates for ``h (settle/rho)^2``
     only, so the transient of a bad start does not wind the integrators up; 0: off.
+    ``rot_after`` [s]: the ``k_rot`` step starts once ``elapsed >= rot_after`` (the
+    bad-start transient, where its quasi-static regression does not hold, is skipped).
     ``decay`` [s] > 0: every bias gain is multiplied by
     ``max(decay_floor, decay / (decay + max(0, elapsed - decay_after)))`` — the gain of
     a running estimate of a constant (Robbins-Monro), so that the parasitic innovations
@@ -94,6 +96,7 @@ class BiasSettings:
     gyro_max: float = 0.2
     accel_max: float = 0.5
     settle: float = 0.0
+    rot_after: float = 0.0
     decay: float = 0.0
     decay_floor: float = 0.0
     decay_after: float = 0.0
@@ -390,7 +393,8 @@ def _update_biases(
         d = settings.gravity.d
         along = d * float(d @ mean)
         step = np.cross(rate, R_new.T @ (mean - along))
-        b_a = state.b_a + h * bias.k_accel * (R_new.T @ along) - h * bias.k_rot * step
+        k_rot = bias.k_rot if state.elapsed >= bias.rot_after else 0.0
+        b_a = state.b_a + h * bias.k_accel * (R_new.T @ along) - h * k_rot * step
     else:
         b_a = state.b_a + h * bias.k_accel * (R_new.T @ mean)
     return _clamp(b_g, bias.gyro_max), _clamp(b_a, bias.accel_max)

@@ -112,7 +112,6 @@ def test_false_switches_an_extension_off() -> None:
         ({"observer": {"max_correction_dt": 0}}, r"max_correction_dt must be > 0"),
         ({"observer": {"bias": {"k_tilt": -1}}}, r"observer\.bias\.k_tilt must be >= 0"),
         ({"observer": {"bias": {"decay_floor": 2}}}, r"observer\.bias\.decay_floor must be <= 1"),
-        ({"observer": {"bias": {"rot_after": 0}}}, r"observer\.bias\.rot_after was removed"),
         ({"observer": {"bias": {"rot_window": 0}}}, r"observer\.bias\.rot_window was removed"),
         ({"observer": {"bias": {"rot_ref": 0.5}}}, r"observer\.bias\.rot_ref was removed"),
         ({"observer": {"bias": {"k_yaw": 0}}}, r"observer\.bias\.k_yaw was removed"),

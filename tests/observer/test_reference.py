@@ -460,23 +460,25 @@ def test_k_rot_attributes_the_horizontal_innovation_by_the_body_rate(
 
 
 @settings(max_examples=20, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.floats(0.0, 100.0))
-def test_k_rot_step_has_no_start_time(seed: int, elapsed: float) -> None:
-    """The ``k_rot`` step runs from the first frame that updates the biases: without
-    ``decay`` and ``hold`` the increment of ``b^_a`` does not depend on ``elapsed``, and it
-    has a horizontal part already at ``elapsed = 0``."""
+@given(st.integers(0, 2**32 - 1), st.floats(0.01, 10.0))
+def test_rot_after_starts_the_k_rot_step_late(seed: int, after: float) -> None:
+    """``rot_after``: no ``k_rot`` step while ``elapsed < rot_after`` (only the component
+    along gravity, ``k_accel``), the plain one from then on."""
     rng = np.random.default_rng(seed)
     state, y = _frame_state()
     phi = rng.normal(size=3) * 0.05
     state = replace(state, R_last=state.R @ so3.exp(-phi))
     shifted = y + rng.normal(size=y.shape) * 0.05
-    bias = BiasSettings(k_accel=2.0, k_rot=5.0, gyro_max=1e9, accel_max=1e9)
-    on = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=bias)
-    first, _ = correct(replace(state, elapsed=0.0), state.ids, shifted, 0.05, on)
-    later, _ = correct(replace(state, elapsed=elapsed), state.ids, shifted, 0.05, on)
-    assert np.array_equal(later.b_a, first.b_a)
-    step = first.R @ (first.b_a - state.b_a)
-    assert np.linalg.norm(np.cross(step, ROS_GRAVITY.d)) > 1e-9
+    late = BiasSettings(k_accel=2.0, k_rot=5.0, gyro_max=1e9, accel_max=1e9, rot_after=after)
+    now = replace(late, rot_after=0.0)
+    on = ObserverSettings(Gains(1, 2, 2, 2), ROS_GRAVITY, bias=late)
+    early, _ = correct(replace(state, elapsed=0.99 * after), state.ids, shifted, 0.05, on)
+    step = early.R @ (early.b_a - state.b_a)
+    assert np.allclose(np.cross(step, ROS_GRAVITY.d), 0.0, atol=1e-15)
+    then, _ = correct(replace(state, elapsed=after), state.ids, shifted, 0.05, on)
+    ref, _ = correct(replace(state, elapsed=after), state.ids, shifted, 0.05, replace(on, bias=now))
+    assert np.array_equal(then.b_a, ref.b_a)
+    assert not np.allclose(then.b_a, early.b_a)
 
 
 @settings(max_examples=20, deadline=None)

@@ -89,6 +89,7 @@ P_FORM, P_K_R, P_K_V, P_K_X, P_K_P, P_G, P_INIT = (_INDEX[n] for n in _HEAD[:7])
 P_GATE_FACTOR, P_GATE_MIN, P_GATE_REINIT, P_WARMUP = (_INDEX[n] for n in _HEAD[7:])
 P_K_TILT, P_K_MAP, P_K_ACCEL, P_K_ROT = (_INDEX[n] for n in ("k_tilt", "k_map", "k_accel", "k_rot"))
 P_GYRO_MAX, P_ACCEL_MAX, P_SETTLE = (_INDEX[n] for n in ("gyro_max", "accel_max", "settle"))
+P_ROT_AFTER = _INDEX["rot_after"]
 P_DECAY, P_DECAY_FLOOR, P_DECAY_AFTER, P_HOLD = (
     _INDEX[n] for n in ("decay", "decay_floor", "decay_after", "hold")
 )
@@ -395,8 +396,9 @@ def update_biases(
         cr[0] = rate[1] * wh[2] - rate[2] * wh[1]
         cr[1] = rate[2] * wh[0] - rate[0] * wh[2]
         cr[2] = rate[0] * wh[1] - rate[1] * wh[0]
+        k_on = k_rot if elapsed >= params[P_ROT_AFTER] else 0.0
         for c in range(3):
-            b_a[c] = b_a[c] + (hb * k_acc) * wv[c] - (hb * k_rot) * cr[c]
+            b_a[c] = b_a[c] + (hb * k_acc) * wv[c] - (hb * k_on) * cr[c]
     else:
         for c in range(3):
             b_a[c] = b_a[c] + (hb * k_acc) * wa[c]

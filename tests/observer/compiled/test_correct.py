@@ -205,6 +205,8 @@ def _settings(draw: st.DrawFn, tame: bool = True) -> ObserverSettings:
     # drawn last, so that the examples drawn before k_rot existed are still drawn
     if draw(st.booleans()):  # the rotation-correlated accelerometer bias (and with it on)
         bias = replace(bias, k_rot=draw(st.floats(0.1, 30.0)))
+    if bias.k_rot > 0.0 and draw(st.booleans()):  # the k_rot step started late
+        bias = replace(bias, rot_after=draw(st.sampled_from([0.05, 0.2, 0.6])))
     # drawn last, so that the examples drawn before it existed are still drawn
     if bias.enabled and draw(st.booleans()):  # the decaying bias gains
         bias = replace(
