@@ -240,17 +240,18 @@ def _score(
     after: float,
     blackout: tuple[float, float] | None,
     min_rest: float,
+    shift_ns: int = 0,
 ) -> RunScore:
     if run.truth is None:
         raise LogError(f"{run.path}: no ground truth to score against")
     truth: Poses = run.truth
     gap = int(0.1e9)
-    ok, est = poses.interpolate(truth.stamps_ns, gap)
+    ok, est = poses.interpolate(truth.stamps_ns - shift_ns, gap)
     vt_ok, v_true = truth_velocity(truth.stamps_ns, truth.x)
     v_true = np.where(vt_ok[:, None], v_true, np.nan)
     stamps_v, v_body = _body_velocities(run.path, odometry)
     t_ok = truth.stamps_ns[ok]
-    at, own = t_ok.astype(np.float64), stamps_v.astype(np.float64)
+    at, own = (t_ok - shift_ns).astype(np.float64), stamps_v.astype(np.float64)
     vb = np.stack([np.interp(at, own, v_body[:, k]) for k in range(3)], axis=1)
     t = np.asarray((t_ok - run.start_ns) * 1e-9, dtype=np.float64)
     score = score_arrays(
@@ -269,18 +270,27 @@ def score_outputs(
     after: float = 10.0,
     blackout: tuple[float, float] | None = None,
     min_rest: float = 10.0,
+    time_shift: float = 0.0,
 ) -> dict[str, RunScore]:
     """The scores of a ``lislam run`` output with ground truth: ``"estimate"`` (the
     estimator's) and, when the run has the smoother's output, ``"smoothed"``.
     ``blackout``: its span in seconds after the first estimate, for the map movement (of
-    the estimate only: the smoother writes one, final, map)."""
+    the estimate only: the smoother writes one, final, map). ``time_shift`` [s]: added to
+    the estimates' stamps before they meet the truth's (a truth on another clock than the
+    IMU's; 0: the log's stamps as they are)."""
     run = read_run(Path(path))
     final = run.estimated_map.final() if run.estimated_map is not None else None
-    out = {"estimate": _score(run, run.estimate, ODOMETRY_TOPIC, final, after, blackout, min_rest)}
+    shift = round(time_shift * 1e9)
+    out = {
+        "estimate": _score(
+            run, run.estimate, ODOMETRY_TOPIC, final, after, blackout, min_rest, shift
+        )
+    }
     if run.smoothed is not None:
         out["smoothed"] = _score(
-            run, run.smoothed, SMOOTHED_ODOMETRY_TOPIC, run.smoothed_map, after, None, min_rest
-        )
+            run, run.smoothed, SMOOTHED_ODOMETRY_TOPIC, run.smoothed_map, after, None, min_rest,
+            shift,
+        )  # fmt: skip
     return out
 
 
@@ -290,11 +300,13 @@ def score_run(
     blackout: tuple[float, float] | None = None,
     min_rest: float = 10.0,
     smoothed: bool = False,
+    time_shift: float = 0.0,
 ) -> RunScore:
     """The scores of a ``lislam run`` output with ground truth (``blackout``: its span in
     seconds after the first estimate, for the map movement); ``smoothed``: of the
-    smoother's output (a ``LogError`` when the run has none)."""
-    scores = score_outputs(path, after, blackout, min_rest)
+    smoother's output (a ``LogError`` when the run has none); ``time_shift``: as
+    :func:`score_outputs`."""
+    scores = score_outputs(path, after, blackout, min_rest, time_shift)
     key = "smoothed" if smoothed else "estimate"
     if key not in scores:
         raise LogError(f"{path}: no smoothed output (/lislam/smoothed/pose) to score")

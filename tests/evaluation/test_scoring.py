@@ -175,6 +175,26 @@ def test_score_run_on_an_output(tmp_path: Path) -> None:
     assert 0.0 < s.map_error < 1.0
 
 
+def test_time_shift_pairs_the_estimate_with_the_truth_later(tmp_path: Path) -> None:
+    """``time_shift``: the estimate stamped ``t`` meets the truth at ``t + shift``. On a fast
+    flight (6 rad/s) whose truth is on the IMU's clock, 20 ms either way is degrees of
+    tilt more than unshifted, and the pairs are the same but at the ends."""
+    sim = simulate_dev(dev_case("fast-flight", duration=14.0))
+    log = tmp_path / "f.mcap"
+    write_simulation(sim, log)
+    out = tmp_path / "f.lislam.mcap"
+    run_log(log, out, config_from_dict({"smoother": False}))
+    plain = score_run(out, after=10.0)
+    assert score_run(out, after=10.0, time_shift=0.0) == plain
+    later = score_run(out, after=10.0, time_shift=0.02)
+    earlier = score_run(out, after=10.0, time_shift=-0.02)
+    for moved in (later, earlier):  # 6 rad/s: 0.02 s of it is several degrees
+        assert moved.finite
+        assert moved.tilt_deg > plain.tilt_deg + 1.0
+        assert abs(moved.samples - plain.samples) <= 4  # the pairs at the ends only
+    assert later != earlier
+
+
 @pytest.mark.slow
 def test_score_outputs_scores_the_smoother(tmp_path: Path) -> None:
     """A run with the smoother: its output scored like the estimate, from the same reading;

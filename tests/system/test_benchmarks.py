@@ -14,13 +14,17 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from lislam_cli.config.runconfig import DEFAULT_GAINS
+from lislam_cli.config.runconfig import DEFAULT_GAINS, config_from_dict
 from lislam_cli.core import jit, so3
 from lislam_cli.observer import reference
 from lislam_cli.observer.gains import ROS_GRAVITY
+from lislam_cli.run.pipeline import run_log
 from lislam_cli.sim.devset import dev_case, simulate_dev
+from lislam_cli.sim.scenarios import Figure8Scenario, simulate
+from lislam_cli.sim.write import write_simulation
 from lislam_cli.smoother.problem import SmootherInput
 from tests.benchmark_modules import load
+from tests.conftest import real_smoother_availability
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -419,3 +423,44 @@ def test_smoother_truth_reaches_the_same_minimum(tmp_path: Path) -> None:
     costs = {r["start"]: r["cost"] for r in rows}
     assert set(costs) == {"observer", "truth"}
     assert costs["truth"] == pytest.approx(costs["observer"], rel=1e-3)
+
+
+def test_clock_shift_scores_at_minus_the_detections_offset() -> None:
+    """``benchmarks/clock_shift.py``'s shifts: the log's stamps, the given ones [ms], and
+    minus the detections' whole time offset when the run has one."""
+    cs = _load_benchmark("clock_shift")
+    assert cs.shifts(None, []) == [("log stamps", 0.0)]
+    assert cs.shifts(0.0044, [-1.5]) == [
+        ("log stamps", 0.0),
+        ("-1.5 ms", -0.0015),
+        ("-offset (-4.400 ms)", -0.0044),
+    ]
+
+
+@pytest.mark.slow
+def test_clock_shift_adds_the_configured_and_the_estimated_offsets(tmp_path: Path) -> None:
+    """End to end on a 20-s figure eight whose detections are configured 20 ms off: the
+    smoother takes the 20 ms back, so the whole offset, and the shift, is about zero, and
+    the smoothed scores there are those at the log's stamps to a few percent."""
+    pytest.importorskip("gtsam")
+    log, out = tmp_path / "f8.mcap", tmp_path / "f8.lislam.mcap"
+    write_simulation(simulate(Figure8Scenario(duration=20.0)), log)
+    config = config_from_dict({"detections": {"time_offset": 0.020}, "smoother": True})
+    with real_smoother_availability():
+        run_log(log, out, config)
+    cs = _load_benchmark("clock_shift")
+    offset = cs.detection_offset(out)
+    assert offset is not None
+    assert abs(offset) < 0.002
+    done = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "clock_shift.py"), str(out), "--shift",
+         "20", "--json", str(tmp_path / "rows.json")],
+        capture_output=True, text=True, timeout=600, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = {(r["estimate"], r["label"].split(" (")[0]): r for r in json.loads(
+        (tmp_path / "rows.json").read_text())}  # fmt: skip
+    plain, back = rows["smoothed", "log stamps"], rows["smoothed", "-offset"]
+    assert back["shift"] == pytest.approx(-offset)
+    assert back["tilt_deg"] == pytest.approx(plain["tilt_deg"], rel=0.05, abs=0.01)
+    assert rows["smoothed", "+20 ms"]["tilt_deg"] > plain["tilt_deg"]
