@@ -304,7 +304,18 @@ def _search_offset(
                 offset = round(-b / (2.0 * a) * 1e9)
                 offset = max(best - 4 * h, min(best + 4 * h, offset))
             if min(abs(offset - o) for o in solved) < _OFFSET_DONE_NS:
-                break
+                # the vertex is a solved offset: the end, if the parabola is a local one
+                # (its points within half the first step of the best); else probe the
+                # best's neighbourhood at a quarter of that step (a cost that is not a
+                # parabola over the whole step, e.g. under the robust kernel, puts the
+                # wide parabola's vertex on a solved offset that is not the minimum)
+                span = max(abs(o - best) for o in near)
+                probes = [best + h // 4, best - h // 4]
+                probes = [o for o in probes if min(abs(o - q) for q in solved) >= _OFFSET_DONE_NS]
+                if 2 * span <= h or not probes:
+                    break
+                todo = probes
+                offset = todo.pop(0)
         if abs(offset) > margin:
             last = solved[min(solved, key=lambda o: solved[o].cost)]
             return lm.Failure(

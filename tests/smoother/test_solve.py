@@ -15,6 +15,7 @@ import pytest
 pytest.importorskip("gtsam")
 
 from lislam_cli.config.runconfig import config_from_dict
+from lislam_cli.config.smoother import SmootherSettings
 from lislam_cli.core import so3
 from lislam_cli.core.events import Event, GroundTruthPose, LandmarkFrame
 from lislam_cli.evaluation.alignment import AlignmentMethod
@@ -25,7 +26,7 @@ from lislam_cli.sim.devset import dev_case, simulate_dev
 from lislam_cli.sim.scenarios import FORWARD_CAMERA, Figure8Scenario, Simulation, simulate
 from lislam_cli.sim.write import write_simulation
 from lislam_cli.smoother.problem import Recording
-from lislam_cli.smoother.solve import smooth
+from lislam_cli.smoother.solve import _search_offset, smooth
 
 SCENARIO = Figure8Scenario(duration=20.0, camera_offset=(0.0, 0.0, 0.0))
 
@@ -265,3 +266,35 @@ def test_a_rest_is_held_still(tmp_path: Path) -> None:
         moved[on] = float(np.max(np.linalg.norm(x - x[0], axis=1)))
     assert moved[True] < 0.5 * moved[False]
     assert moved[True] < 1e-3
+
+
+@dataclass(frozen=True)
+class _Profile:
+    """A stand-in for a solve at one offset: its cost only."""
+
+    cost: float
+
+    def light(self) -> _Profile:
+        return self
+
+
+@pytest.mark.parametrize("minimum_ms", [4.2, -3.1, 0.0, 0.6])
+def test_offset_search_finds_a_robust_costs_minimum(minimum_ms: float) -> None:
+    """A cost that is a parabola only near its minimum (a Cauchy kernel's
+    ``K log(1 + u^2)``, ``u`` in 1 ms): the search ends at the minimum to its resolution,
+    not at the first step's solved offset where the wide parabola's vertex fell (before,
+    4.2 ms gave 5.0 ms), and the standard deviation is the local curvature's."""
+    k, width = 1.0e4, 1.0e-3
+
+    def cost(offset_ns: int) -> float:
+        u = (offset_ns * 1e-9 - minimum_ms * 1e-3) / width
+        return k * math.log1p(u * u)
+
+    settings = SmootherSettings()
+    solved: dict[int, object] = {0: _Profile(cost(0))}
+    sigma = _search_offset(settings, 200_000_000, solved, lambda o, _s: _Profile(cost(o)))
+    found = min(solved, key=lambda o: solved[o].cost)  # type: ignore[attr-defined]
+    assert len(solved) <= settings.time_offset_solves
+    assert abs(found * 1e-6 - minimum_ms) < 0.2
+    local = width / math.sqrt(2.0 * k)  # cost ~ k u^2 near the minimum
+    assert 0.5 * local < sigma < 2.0 * local
