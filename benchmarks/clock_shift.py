@@ -23,15 +23,15 @@ from pathlib import Path
 
 import yaml
 
-from lislam_cli.evaluation.output import read_run
-from lislam_cli.evaluation.scoring import RunScore, score_outputs
+from lislam_cli.evaluation.output import RunData, read_run
+from lislam_cli.evaluation.scoring import RunScore, score_data
 
 
-def detection_offset(path: Path) -> float | None:
+def detection_offset(run: RunData) -> float | None:
     """The detections' whole time offset [s] of a run (the configured
     ``detections.time_offset`` plus the smoother's estimate): a detection stamped ``t`` was
     taken at IMU time ``t + offset``. None when the smoother did not estimate one."""
-    info = read_run(path).info
+    info = run.info
     record = info.smoother
     if record is None or record.time_offset_ms is None or not math.isfinite(record.time_offset_ms):
         return None
@@ -70,8 +70,9 @@ def main() -> None:
     print("| output | estimate | shift | tilt / body velocity [m/s] / ATE [m] / map / shape [cm] |")
     print("|---|---|---|---|")
     for path in args.outputs:
-        for label, shift in shifts(detection_offset(path), args.shift):
-            for which, s in score_outputs(path, args.after, time_shift=shift).items():
+        run = read_run(path)  # once: every shift scores the same reading
+        for label, shift in shifts(detection_offset(run), args.shift):
+            for which, s in score_data(run, args.after, time_shift=shift).items():
                 print(f"| {path.name} | {which} | {label} | {cell(s)} |")
                 rows.append(
                     {"output": str(path), "estimate": which, "shift": shift, "label": label}

@@ -35,7 +35,6 @@ from typing import Any
 
 import numpy as np
 import yaml
-from mcap.reader import make_reader
 from numpy.typing import NDArray
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -48,7 +47,7 @@ from devtargets import cell, map_cell
 from lislam_cli.config.runconfig import config_from_dict
 from lislam_cli.core import so3
 from lislam_cli.evaluation.alignment import align_4dof
-from lislam_cli.evaluation.output import read_run
+from lislam_cli.evaluation.output import RunData, read_run
 from lislam_cli.run import pipeline
 from lislam_cli.sim.devset import DevSimulation
 from lislam_cli.smoother.problem import SmootherInput
@@ -106,20 +105,15 @@ def smoother_from_truth(sim: Simulation) -> Iterator[None]:
         pipeline.smooth = original
 
 
-def final_cost(out: Path) -> float:
-    """The smoother's final cost written in the output's metadata (NaN: none)."""
-    with out.open("rb") as f:
-        meta: dict[str, str] = {}
-        for record in make_reader(f).iter_metadata():
-            meta.update(record.metadata)
-    return float(meta.get("smoother_final_cost", "nan"))
+def final_cost(run: RunData) -> float:
+    """The smoother's final cost from the output's metadata (NaN: it did not run)."""
+    return run.info.smoother.final_cost if run.info.smoother is not None else math.nan
 
 
-def gap_errors(out: Path, gap: tuple[float, float], after: float) -> tuple[float, float]:
+def gap_errors(run: RunData, gap: tuple[float, float], after: float) -> tuple[float, float]:
     """The smoothed position error [m rms] outside a blackout ``gap`` [s after the first
     estimate] (from ``after`` on, more than 5 s after the gap) and inside it, with one 4-DoF
     alignment on the outside span, at the truth's stamps."""
-    run = read_run(out)
     if run.truth is None or run.smoothed is None:
         return math.nan, math.nan
     ok, est = run.smoothed.interpolate(run.truth.stamps_ns, int(0.1e9))
@@ -137,9 +131,10 @@ def run(log: Path, out: Path, config: dict[str, Any], case: Case, after: float) 
     errors outside and inside it."""
     pipeline.run_log(log, out, config_from_dict(config), force=True)
     scores = score_one(out, case, after, 0.0)
-    row = {**scores.get("+smoothed", scores[""]), "cost": final_cost(out)}
+    data = read_run(out)
+    row = {**scores.get("+smoothed", scores[""]), "cost": final_cost(data)}
     if case.blackout is not None:
-        row["outside_gap"], row["in_gap"] = gap_errors(out, case.blackout, after)
+        row["outside_gap"], row["in_gap"] = gap_errors(data, case.blackout, after)
     return row
 
 

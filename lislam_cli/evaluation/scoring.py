@@ -27,7 +27,7 @@ landmark at range ``r`` then moves ``r`` times that angle (``docs/robustness.md`
 :func:`score_arrays` does the arithmetic on arrays; :func:`score_run` reads a run's output
 (``/lislam/pose``, ``/lislam/odometry``, ``/lislam/landmarks`` and the IMU truth), or its
 smoother's (``/lislam/smoothed/pose``, ``.../odometry``, ``.../landmarks``);
-:func:`score_outputs` scores both from one reading.
+:func:`score_outputs` scores both from one reading (:func:`score_data`: of a run already read).
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ __all__ = [
     "map_movement",
     "rest_spans",
     "score_arrays",
+    "score_data",
     "score_outputs",
     "score_run",
     "truth_velocity",
@@ -278,7 +279,18 @@ def score_outputs(
     the estimate only: the smoother writes one, final, map). ``time_shift`` [s]: added to
     the estimates' stamps before they meet the truth's (a truth on another clock than the
     IMU's; 0: the log's stamps as they are)."""
-    run = read_run(Path(path))
+    return score_data(read_run(Path(path)), after, blackout, min_rest, time_shift)
+
+
+def score_data(
+    run: RunData,
+    after: float = 10.0,
+    blackout: tuple[float, float] | None = None,
+    min_rest: float = 10.0,
+    time_shift: float = 0.0,
+) -> dict[str, RunScore]:
+    """:func:`score_outputs` of an output already read (``read_run``): several shifts of
+    one run without reading it again."""
     final = run.estimated_map.final() if run.estimated_map is not None else None
     shift = round(time_shift * 1e9)
     out = {

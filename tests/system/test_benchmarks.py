@@ -16,6 +16,7 @@ from mcap.writer import Writer
 
 from lislam_cli.config.runconfig import DEFAULT_GAINS, config_from_dict
 from lislam_cli.core import jit, so3
+from lislam_cli.evaluation.output import read_run
 from lislam_cli.observer import reference
 from lislam_cli.observer.gains import ROS_GRAVITY
 from lislam_cli.run.pipeline import run_log
@@ -449,7 +450,7 @@ def test_clock_shift_adds_the_configured_and_the_estimated_offsets(tmp_path: Pat
     with real_smoother_availability():
         run_log(log, out, config)
     cs = _load_benchmark("clock_shift")
-    offset = cs.detection_offset(out)
+    offset = cs.detection_offset(read_run(out))
     assert offset is not None
     assert abs(offset) < 0.002
     done = subprocess.run(
