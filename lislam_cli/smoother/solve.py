@@ -36,8 +36,6 @@ Ints = NDArray[np.int64]
 
 log = logging.getLogger(__name__)
 
-_OFFSET_DONE_NS = 100_000  # [ns] a parabola vertex this near a solved offset ends the search
-
 
 class SmootherError(LislamError):
     """The smoother cannot run (no gtsam, too little data)."""
@@ -281,9 +279,10 @@ def _search_offset(
     solved: dict[int, Any],
     solve_at: Callable[[int, Any], Any],
 ) -> Any:
-    """Solves at more offsets into ``solved`` until the parabola's vertex settles; the
-    offset's standard deviation [s] (or why the search failed). ``solve_at(offset,
-    start)``: a solve (``lm.State``) or a ``lm.Failure``."""
+    """Solves at more offsets into ``solved`` until the parabola's vertex settles (within
+    half the offset's standard deviation of a solved offset); the offset's standard
+    deviation [s] (or why the search failed). ``solve_at(offset, start)``: a solve
+    (``lm.State``) or a ``lm.Failure``."""
     from lislam_cli.smoother import lm  # noqa: PLC0415 (imports gtsam)
 
     h = round(settings.time_offset_step * 1e9)
@@ -300,10 +299,14 @@ def _search_offset(
             best = near[0]
             if a <= 0.0:  # not convex here: go further down
                 offset = best + 2 * (best - near[1])
+                done = 1.0  # [ns] only an offset already solved
             else:
                 offset = round(-b / (2.0 * a) * 1e9)
                 offset = max(best - 4 * h, min(best + 4 * h, offset))
-            if min(abs(offset - o) for o in solved) < _OFFSET_DONE_NS:
+                # half the parabola's standard deviation [ns]: a vertex this near a
+                # solved offset is that offset to within the cost's 1/8 (of half chi^2)
+                done = 0.5e9 / math.sqrt(2.0 * a)
+            if min(abs(offset - o) for o in solved) < done:
                 # the vertex is a solved offset: the end, if the parabola is a local one
                 # (its points within half the first step of the best); else probe the
                 # best's neighbourhood at a quarter of that step (a cost that is not a
@@ -311,7 +314,7 @@ def _search_offset(
                 # wide parabola's vertex on a solved offset that is not the minimum)
                 span = max(abs(o - best) for o in near)
                 probes = [best + h // 4, best - h // 4]
-                probes = [o for o in probes if min(abs(o - q) for q in solved) >= _OFFSET_DONE_NS]
+                probes = [o for o in probes if min(abs(o - q) for q in solved) >= done]
                 if 2 * span <= h or not probes:
                     break
                 todo = probes

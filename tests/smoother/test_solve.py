@@ -298,3 +298,26 @@ def test_offset_search_finds_a_robust_costs_minimum(minimum_ms: float) -> None:
     assert abs(found * 1e-6 - minimum_ms) < 0.2
     local = width / math.sqrt(2.0 * k)  # cost ~ k u^2 near the minimum
     assert 0.5 * local < sigma < 2.0 * local
+
+
+@pytest.mark.parametrize("minimum_ms", [1.2345, -2.71, 4.2, 0.3])
+@pytest.mark.parametrize("k", [1.0e4, 1.0e5])
+def test_offset_search_ends_within_half_its_sigma(minimum_ms: float, k: float) -> None:
+    """A skewed cost (``k (u^2 + 0.3 u^3)`` above the minimum, ``k u^2`` below; ``u`` in
+    1 ms): wide parabolas put their vertices beside the minimum, and the search goes on
+    until the offset it returns is within half its stated standard deviation of the
+    minimum (before, a vertex within a fixed 0.1 ms of a solved offset ended it: 20 us off
+    at a sigma of 2-7 us)."""
+
+    def cost(offset_ns: int) -> float:
+        u = (offset_ns * 1e-9 - minimum_ms * 1e-3) / 1e-3
+        return 2.0e4 + k * (u * u + (0.3 * u**3 if u > 0.0 else 0.0))
+
+    settings = SmootherSettings()
+    solved: dict[int, object] = {0: _Profile(cost(0))}
+    sigma = _search_offset(settings, 200_000_000, solved, lambda o, _s: _Profile(cost(o)))
+    found = min(solved, key=lambda o: solved[o].cost)  # type: ignore[attr-defined]
+    assert len(solved) <= settings.time_offset_solves
+    local = 1e-3 / math.sqrt(2.0 * k)  # cost ~ k u^2 at the minimum
+    assert 0.9 * local < sigma < 1.1 * local
+    assert abs(found * 1e-9 - minimum_ms * 1e-3) <= 0.5 * sigma
