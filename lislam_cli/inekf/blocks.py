@@ -50,6 +50,7 @@ Array = NDArray[np.float64]
 IdArray = NDArray[np.int64]
 
 _EMPTY_IDS = np.zeros(0, dtype=np.int64)
+_FILTER = "the invariant EKF"  # named in the error when it diverges
 
 
 @dataclass(frozen=True, eq=False)
@@ -240,7 +241,7 @@ class _Reference:
         self._last_frame = frame.stamp_ns
         self._elapsed += h
         if not _finite(state.R, state.v, state.x, state.p):
-            raise NonFiniteEstimateError(frame.stamp_ns, FRAME)
+            raise NonFiniteEstimateError(frame.stamp_ns, FRAME, _FILTER)
         correction = _correction(frame.stamp_ns, frame.ids, z, h, c.new_ids)
         bias = np.concatenate([state.b_g, state.b_a])
         return FrameResult(correction, state.ids.copy(), state.p.copy(), bias)
@@ -263,7 +264,7 @@ class _Reference:
                 out.imu_R[j], out.imu_v[j], out.imu_x[j] = s.R, s.v, s.x
                 out.imu_P[j], out.imu_bg[j] = s.P[: reference.ROBOT, : reference.ROBOT], s.b_g
                 if not _finite(s.R, s.v, s.x):
-                    raise NonFiniteEstimateError(stamp, IMU)
+                    raise NonFiniteEstimateError(stamp, IMU, _FILTER)
             elif kind == FRAME:
                 last_frame = j
                 frames.append(self._frame(block, j))
@@ -409,7 +410,7 @@ class _Compiled:
             e = int(fail[0])
             kind, j = int(block.kinds[e]), int(block.index[e])
             stamp = block.imu_stamps[j] if kind == IMU else block.frames[j].stamp_ns
-            raise NonFiniteEstimateError(int(stamp), kind)
+            raise NonFiniteEstimateError(int(stamp), kind, _FILTER)
         all_ids = np.array(self.ids, dtype=np.int64)
         frames: list[FrameResult] = []
         known = n_before

@@ -39,6 +39,7 @@ Array = NDArray[np.float64]
 IdArray = NDArray[np.int64]
 
 _EMPTY_IDS = np.zeros(0, dtype=np.int64)
+_FILTER = "the star-covariance filter"  # named in the error when it diverges
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,7 +132,7 @@ class StarBlockEstimator:
         self._last_frame = frame.stamp_ns
         self._elapsed += h
         if not all(bool(np.isfinite(a).all()) for a in (state.R, state.v, state.x, state.p)):
-            raise NonFiniteEstimateError(frame.stamp_ns, FRAME)
+            raise NonFiniteEstimateError(frame.stamp_ns, FRAME, _FILTER)
         correction = Correction(frame.stamp_ns, frame.ids, z, np.zeros(3), h, c.new_ids,
                                 _EMPTY_IDS)  # fmt: skip
         return FrameResult(correction, state.ids.copy(), state.p.copy())
@@ -156,7 +157,7 @@ class StarBlockEstimator:
                 s = self._state
                 imu_R[j], imu_v[j], imu_x[j] = s.R, s.v, s.x
                 if not all(bool(np.isfinite(a).all()) for a in (s.R, s.v, s.x)):
-                    raise NonFiniteEstimateError(stamp, IMU)
+                    raise NonFiniteEstimateError(stamp, IMU, _FILTER)
             elif kind == FRAME:
                 last_frame = j
                 frames.append(self._frame(block, j))
@@ -191,7 +192,7 @@ class StarBlockEstimator:
                                np.asarray(block.accel[j], dtype=np.float64))  # fmt: skip
                 imu_R[j], imu_v[j], imu_x[j] = a.R, a.v, a.x
                 if not all(bool(np.isfinite(m).all()) for m in (a.R, a.v, a.x)):
-                    raise NonFiniteEstimateError(stamp, IMU)
+                    raise NonFiniteEstimateError(stamp, IMU, _FILTER)
             elif kind == FRAME:
                 last_frame = j
                 frame = block.frames[j]
@@ -201,7 +202,7 @@ class StarBlockEstimator:
                 self._last_frame = frame.stamp_ns
                 self._elapsed += h
                 if not all(bool(np.isfinite(m).all()) for m in (a.R, a.v, a.x, a.p[: a.n])):
-                    raise NonFiniteEstimateError(frame.stamp_ns, FRAME)
+                    raise NonFiniteEstimateError(frame.stamp_ns, FRAME, _FILTER)
                 c = Correction(frame.stamp_ns, frame.ids, z, np.zeros(3), h, new_ids, _EMPTY_IDS)
                 frames.append(FrameResult(c, a.ids_array(), a.p[: a.n].copy()))
             else:

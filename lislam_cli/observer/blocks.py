@@ -56,13 +56,15 @@ IMU, QUERY, FRAME = EventKind.IMU, EventKind.TRUTH, EventKind.FRAME
 
 
 class NonFiniteEstimateError(ObserverError):
-    """The estimate stopped being finite after an input (absurd values in the log)."""
+    """The estimate stopped being finite after an input: absurd values in the log, or
+    (``diverged`` names it) a filter that diverged, as a local filter may from a far start."""
 
-    def __init__(self, stamp_ns: int, kind: int) -> None:
+    def __init__(self, stamp_ns: int, kind: int, diverged: str = "") -> None:
         what = "IMU sample" if kind == IMU else "landmark frame"
         super().__init__(f"the estimate is no longer finite after the {what} at {stamp_ns} ns")
         self.stamp_ns = stamp_ns
         self.kind = kind
+        self.diverged = diverged
 
 
 def _finite(*arrays: Array) -> bool:

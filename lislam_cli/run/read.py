@@ -72,9 +72,15 @@ class Feed:
             if err.kind != IMU:
                 topic = next(t for t, f in block.frames if f.stamp_ns == err.stamp_ns)
             what = "IMU sample" if err.kind == IMU else "landmark frame"
+            why = (
+                f"{err.diverged} diverged: a local filter, lost by a start far from the truth "
+                "or by long stretches with little in view; the observer converges from any start"
+                if err.diverged
+                else "absurd input values?"
+            )
             raise LogError(
                 f"{self.path}: topic {topic}: at {format_stamp(err.stamp_ns)}: the estimate is "
-                f"no longer finite after this {what} (absurd input values?); nothing written"
+                f"no longer finite after this {what} ({why}); nothing written"
             ) from err
         except LislamError as err:
             raise type(err)(f"{self.path}: {err}") from err

@@ -67,6 +67,21 @@ def test_feed_names_the_log_and_topic_of_a_failed_block() -> None:
         other.process(_block())
 
 
+def test_feed_says_which_filter_diverged() -> None:
+    """A filter's non-finite estimate is its divergence, not the log's values: the message
+    names the filter, why a filter can be lost, and the observer."""
+    collector = Collector(0, "in.mcap", "/imu")
+    err = NonFiniteEstimateError(5, IMU, "the invariant EKF")
+    bad = Feed(None, collector, _Sink(err), Path("in.mcap"))  # type: ignore[arg-type]
+    with pytest.raises(LogError) as caught:
+        bad.process(_block())
+    text = str(caught.value)
+    assert "no longer finite after this IMU sample (the invariant EKF diverged:" in text
+    assert "start far from the truth" in text
+    assert "observer converges from any start" in text
+    assert "absurd" not in text
+
+
 def test_feed_puts_events_in_the_collector() -> None:
     collector = Collector(0, "in.mcap", "/imu")
     feed = Feed(None, collector, _Sink(RuntimeError()), Path("in.mcap"))  # type: ignore[arg-type]
