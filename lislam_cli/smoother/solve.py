@@ -36,6 +36,8 @@ Ints = NDArray[np.int64]
 
 log = logging.getLogger(__name__)
 
+_OFFSET_DONE_NS = 100_000.0  # [ns] the offset search's coarsest end (see _search_offset)
+
 
 class SmootherError(LislamError):
     """The smoother cannot run (no gtsam, too little data)."""
@@ -280,7 +282,7 @@ def _search_offset(
     solve_at: Callable[[int, Any], Any],
 ) -> Any:
     """Solves at more offsets into ``solved`` until the parabola's vertex settles (within
-    half the offset's standard deviation of a solved offset); the offset's standard
+    half the offset's standard deviation, and 0.1 ms, of a solved offset); the offset's standard
     deviation [s] (or why the search failed). ``solve_at(offset, start)``: a solve
     (``lm.State``) or a ``lm.Failure``."""
     from lislam_cli.smoother import lm  # noqa: PLC0415 (imports gtsam)
@@ -299,13 +301,14 @@ def _search_offset(
             best = near[0]
             if a <= 0.0:  # not convex here: go further down
                 offset = best + 2 * (best - near[1])
-                done = 1.0  # [ns] only an offset already solved
+                done = _OFFSET_DONE_NS
             else:
                 offset = round(-b / (2.0 * a) * 1e9)
                 offset = max(best - 4 * h, min(best + 4 * h, offset))
                 # half the parabola's standard deviation [ns]: a vertex this near a
-                # solved offset is that offset to within the cost's 1/8 (of half chi^2)
-                done = 0.5e9 / math.sqrt(2.0 * a)
+                # solved offset is that offset to within the cost's 1/8 (of half chi^2);
+                # at most _OFFSET_DONE_NS, where a wide fit's sigma overstates the local one
+                done = min(0.5e9 / math.sqrt(2.0 * a), _OFFSET_DONE_NS)
             if min(abs(offset - o) for o in solved) < done:
                 # the vertex is a solved offset: the end, if the parabola is a local one
                 # (its points within half the first step of the best); else probe the
