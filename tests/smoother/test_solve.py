@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -278,6 +278,16 @@ class _Profile:
         return self
 
 
+def _search(cost: Callable[[int], float]) -> tuple[int, float]:
+    """The offset search on a cost profile with the default settings: the best offset
+    [ns] it solved and the standard deviation [s] it states."""
+    settings = SmootherSettings()
+    solved: dict[int, object] = {0: _Profile(cost(0))}
+    sigma = _search_offset(settings, 200_000_000, solved, lambda o, _s: _Profile(cost(o)))
+    assert len(solved) <= settings.time_offset_solves
+    return min(solved, key=lambda o: solved[o].cost), sigma  # type: ignore[attr-defined]
+
+
 @pytest.mark.parametrize("minimum_ms", [4.2, -3.1, 0.0, 0.6])
 def test_offset_search_finds_a_robust_costs_minimum(minimum_ms: float) -> None:
     """A cost that is a parabola only near its minimum (a Cauchy kernel's
@@ -290,11 +300,7 @@ def test_offset_search_finds_a_robust_costs_minimum(minimum_ms: float) -> None:
         u = (offset_ns * 1e-9 - minimum_ms * 1e-3) / width
         return k * math.log1p(u * u)
 
-    settings = SmootherSettings()
-    solved: dict[int, object] = {0: _Profile(cost(0))}
-    sigma = _search_offset(settings, 200_000_000, solved, lambda o, _s: _Profile(cost(o)))
-    found = min(solved, key=lambda o: solved[o].cost)  # type: ignore[attr-defined]
-    assert len(solved) <= settings.time_offset_solves
+    found, sigma = _search(cost)
     assert abs(found * 1e-6 - minimum_ms) < 0.2
     local = width / math.sqrt(2.0 * k)  # cost ~ k u^2 near the minimum
     assert 0.5 * local < sigma < 2.0 * local
@@ -313,11 +319,7 @@ def test_offset_search_ends_within_half_its_sigma(minimum_ms: float, k: float) -
         u = (offset_ns * 1e-9 - minimum_ms * 1e-3) / 1e-3
         return 2.0e4 + k * (u * u + (0.3 * u**3 if u > 0.0 else 0.0))
 
-    settings = SmootherSettings()
-    solved: dict[int, object] = {0: _Profile(cost(0))}
-    sigma = _search_offset(settings, 200_000_000, solved, lambda o, _s: _Profile(cost(o)))
-    found = min(solved, key=lambda o: solved[o].cost)  # type: ignore[attr-defined]
-    assert len(solved) <= settings.time_offset_solves
+    found, sigma = _search(cost)
     local = 1e-3 / math.sqrt(2.0 * k)  # cost ~ k u^2 at the minimum
     assert 0.9 * local < sigma < 1.1 * local
     assert abs(found * 1e-9 - minimum_ms * 1e-3) <= 0.5 * sigma
