@@ -111,18 +111,37 @@ def solve(
     # in 400 iterations, with this in 18, to a lower cost (docs/smoother.md).
     params.setDiagonalDamping(True)
     c0 = float(built.graph.error(built.values))
+    # Cholesky's steps first (the normal equations: fast); when they have not converged in
+    # max_iterations, as many again with QR's from where they stopped (the same values and
+    # damping: a fresh damping of 1e-5 took a step of 1e-4 and stopped there, the cost's
+    # decrease below cost_tolerance). The normal equations
+    # square the condition number, and on a long level drive (the development set's car:
+    # 1.2 km, tight preintegration, a tilt and a drift only weakly determined) the steps
+    # they give are inexact: from a poor observer start LM crept down for 600 iterations
+    # with its damping at 1e-10, where QR's steps converged in 121 (docs/smoother.md, "Where
+    # LM stops"). A log Cholesky converges on gives the same bytes as before.
+    values, it, c1, done = built.values, 0, c0, 0
     try:
-        opt = gtsam.LevenbergMarquardtOptimizer(built.graph, built.values, params)
-        values = opt.optimize()
+        for solver in ("MULTIFRONTAL_CHOLESKY", "MULTIFRONTAL_QR"):
+            params.setLinearSolverType(solver)
+            opt = gtsam.LevenbergMarquardtOptimizer(built.graph, values, params)
+            values = opt.optimize()
+            done, c1 = int(opt.iterations()), float(opt.error())
+            it += done
+            params.setlambdaInitial(opt.lambda_())
+            del opt
+            if done < settings.max_iterations or not math.isfinite(c1):
+                break
+            log.info("smoother: no convergence in %d iterations; on with QR", done)
     except RuntimeError as err:
-        return Failure(f"the linear system is singular ({err})", 0, c0)
-    it, c1 = int(opt.iterations()), float(opt.error())
-    del opt
+        return Failure(f"the linear system is singular ({err})", it, c0)
     log.info("smoother: cost %.6g -> %.6g in %d iterations", c0, c1, it)
     if not math.isfinite(c1):
         return Failure("the cost is not finite", it, c0, c1)
-    if it >= settings.max_iterations:
-        return Failure(f"no convergence in {it} iterations (max_iterations)", it, c0, c1)
+    if done >= settings.max_iterations:
+        n = settings.max_iterations
+        why = f"no convergence in {n} iterations (max_iterations), nor in {n} more with QR"
+        return Failure(why, it, c0, c1)
     K = len(keys.stamps)
     landmarks = dict(init.start.landmarks)
     for j, i in enumerate(built.landmark_ids.tolist()):
