@@ -111,16 +111,14 @@ def solve(
     # in 400 iterations, with this in 18, to a lower cost (docs/smoother.md).
     params.setDiagonalDamping(True)
     c0 = float(built.graph.error(built.values))
-    # Cholesky's steps first (the normal equations: fast); when they have not converged in
-    # max_iterations, as many again with QR's from where they stopped (the same values and
-    # damping: a fresh damping of 1e-5 took a step of 1e-4 and stopped there, the cost's
-    # decrease below cost_tolerance). The normal equations
-    # square the condition number, and on a long level drive (the development set's car:
-    # 1.2 km, tight preintegration, a tilt and a drift only weakly determined) the steps
-    # they give are inexact: from a poor observer start LM crept down for 600 iterations
-    # with its damping at 1e-10, where QR's steps converged in 121 (docs/smoother.md, "Where
-    # LM stops"). A log Cholesky converges on gives the same bytes as before.
-    values, it, c1, done = built.values, 0, c0, 0
+    # Cholesky's steps (fast); a solve not converged in max_iterations goes on from there
+    # with QR's, as many again, at the damping it reached (a fresh 1e-5 stopped the car
+    # after a step that lowered the cost by 7e-5, below cost_tolerance). The normal
+    # equations square the condition number, and on a long level drive their steps are
+    # inexact: the car crept for 600 iterations at a damping of 1e-10 where QR's steps
+    # converged in 121 (docs/smoother.md, "Cholesky's steps creep"). A solve that
+    # converges within max_iterations takes the path it took before.
+    values, it = built.values, 0
     try:
         for solver in ("MULTIFRONTAL_CHOLESKY", "MULTIFRONTAL_QR"):
             params.setLinearSolverType(solver)
@@ -128,11 +126,11 @@ def solve(
             values = opt.optimize()
             done, c1 = int(opt.iterations()), float(opt.error())
             it += done
-            params.setlambdaInitial(opt.lambda_())
-            del opt
             if done < settings.max_iterations or not math.isfinite(c1):
                 break
+            params.setlambdaInitial(opt.lambda_())
             log.info("smoother: no convergence in %d iterations; on with QR", done)
+        del opt
     except RuntimeError as err:
         return Failure(f"the linear system is singular ({err})", it, c0)
     log.info("smoother: cost %.6g -> %.6g in %d iterations", c0, c1, it)

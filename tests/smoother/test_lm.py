@@ -79,7 +79,7 @@ def test_a_solve_cholesky_converges_on_is_cholesky_alone(monkeypatch: pytest.Mon
 
 def test_qr_goes_on_where_cholesky_spent_its_budget(monkeypatch: pytest.MonkeyPatch) -> None:
     """From Cholesky's values (its cost, not the start's) and its damping (a fresh 1e-5
-    stopped the car after one step of 1e-4)."""
+    stopped the car after a step that lowered the cost by 7e-5)."""
     s = _one_keyframe(monkeypatch, spent=(_CHOLESKY,))
     assert isinstance(s, lm.State)
     (first, lam0, c_start), (second, lam1, c_from) = _Budgeted.made
