@@ -514,13 +514,17 @@ def simulate_euroc(
     rotation_error: Annotated[
         tuple[float, float, float],
         typer.Option(
-            help="True camera rotation T_BS exp(e) for the rotation vector e [deg]; "
-            "/tf_static keeps T_BS."
+            metavar="X Y Z",
+            help="True camera rotation T_BS exp(e) for the rotation vector e [deg]: three "
+            "numbers, spaces between; /tf_static keeps T_BS.",
         ),
     ] = (0.0, 0.0, 0.0),
     blackout: Annotated[
         list[str] | None,
-        typer.Option(help="START:END [s after the first IMU sample]: no detection (repeatable)."),
+        typer.Option(
+            metavar="START:END",
+            help="[s after the first IMU sample]: no detection in that span (repeatable).",
+        ),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing output.")] = False,
 ) -> None:

@@ -155,10 +155,14 @@ def test_debug_keeps_the_exit_code(short_log: Path, tmp_path: Path) -> None:
     assert res.output.rstrip().splitlines()[-1].startswith("lislam: error: ")
 
 
-def test_vector_options_say_how_to_write_them() -> None:
-    res = runner.invoke(app, ["simulate", "figure8", "--help"], env={"COLUMNS": "200"})
-    assert "--gyro-bias X Y Z" in res.output
+@pytest.mark.parametrize(
+    ("command", "option"), [("figure8", "--gyro-bias"), ("euroc", "--rotation-error")]
+)
+def test_vector_options_say_how_to_write_them(command: str, option: str) -> None:
+    res = runner.invoke(app, ["simulate", command, "--help"], env={"COLUMNS": "200"})
+    assert f"{option} X Y Z" in res.output
     assert "<float,float,float>" not in res.output
+    assert "<list[str]>" not in res.output
     assert "spaces between" in res.output
 
 
