@@ -282,6 +282,12 @@ def _smoother_summary(result: RunResult) -> None:
             f"smoother: camera-IMU rotation correction {math.degrees(c.angle):.3f} deg "
             f"(sigma about x, y, z: {sig} deg)"
         )
+    elif math.isfinite(c.rotation_statistic):
+        typer.echo(
+            "smoother: camera-IMU rotation held at the configured extrinsic: the correction "
+            f"the data suggest ({math.degrees(c.tested_angle):.3f} deg) is not significant "
+            f"(test statistic {c.rotation_statistic:.1f}; smoother.rotation_significance)"
+        )
     if c.translation_estimated:
         t = ", ".join(f"{v * 1e3:.1f}" for v in c.translation)
         sig = ", ".join(f"{v * 1e3:.1f}" for v in c.translation_sigma)

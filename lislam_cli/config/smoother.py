@@ -39,6 +39,9 @@ class SmootherSettings:
     time_offset_step: float = 0.005  # [s] the first solves are at +-this
     time_offset_solves: int = 8  # at most this many solves to find the offset
     rotation_prior: float = 0.1  # [rad] standard deviation of the rotation correction
+    # the correction is kept when its Wald test rejects "none" at this level (the
+    # detections' residual scale applied); else held at the configured extrinsic; 0: kept
+    rotation_significance: float = 0.999
     estimate_translation: bool = False  # a constant camera-IMU translation (correction)
     translation_prior: float = 0.1  # [m] standard deviation of the translation correction
     translation_solves: int = 24  # at most this many solves to find the translation
@@ -100,6 +103,12 @@ def parse_smoother(data: Mapping[str, Any] | bool) -> SmootherSettings:
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"config key smoother.{key} must be an integer >= 1")
             values[key] = value
+        elif key == "rotation_significance":
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"config key smoother.{key} must be a number, got {value!r}")
+            if not 0.0 <= value < 1.0:
+                raise ConfigError(f"config key smoother.{key} must be in [0, 1), got {value!r}")
+            values[key] = float(value)
         elif key == "robust":
             if value not in ROBUST_KERNELS:
                 raise ConfigError(

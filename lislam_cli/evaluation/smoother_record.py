@@ -31,6 +31,8 @@ class SmootherRecord:
     final_cost: float
     rotation_deg: float | None  # the camera-IMU rotation correction's angle
     rotation_sigma_deg: Triple | None  # about the IMU's x, y, z
+    rotation_held_deg: float | None  # held: the correction the significance test rejected
+    rotation_statistic: float  # that test's statistic (NaN: not tested)
     time_offset_ms: float | None
     time_offset_sigma_ms: float | None
     translation_mm: Triple | None  # the camera-IMU translation correction, IMU axes
@@ -64,6 +66,13 @@ def _triple(values: tuple[float, ...], scale: float) -> Triple:
     return (values[0] * scale, values[1] * scale, values[2] * scale)
 
 
+def _angle_deg(xyzw: tuple[float, ...]) -> float:
+    q = np.array(xyzw)
+    if not np.isfinite(q).all():
+        return math.nan
+    return math.degrees(float(np.linalg.norm(so3.log(so3.from_quaternion_xyzw(q)))))
+
+
 def _int(meta: Mapping[str, str], key: str) -> int:
     try:
         return int(meta[key])
@@ -79,16 +88,13 @@ def read_record(meta: Mapping[str, str]) -> SmootherRecord | None:
     def flag(key: str) -> bool:
         return meta.get(key) == "true"
 
-    rotation = sigma = offset = offset_sigma = translation = t_sigma = None
+    rotation = sigma = held = offset = offset_sigma = translation = t_sigma = None
+    statistic = _float(meta, "smoother_rotation_statistic")
     if flag("smoother_rotation_estimated"):
-        q = np.array(_floats(meta, "smoother_rotation_xyzw", 4))
-        angle = (
-            np.linalg.norm(so3.log(so3.from_quaternion_xyzw(q)))
-            if np.isfinite(q).all()
-            else math.nan
-        )
-        rotation = math.degrees(float(angle))
+        rotation = _angle_deg(_floats(meta, "smoother_rotation_xyzw", 4))
         sigma = _triple(_floats(meta, "smoother_rotation_sigma", 3), math.degrees(1.0))
+    elif math.isfinite(statistic):
+        held = _angle_deg(_floats(meta, "smoother_rotation_tested_xyzw", 4))
     if flag("smoother_time_offset_estimated"):
         offset = _float(meta, "smoother_time_offset") * 1e3
         offset_sigma = _float(meta, "smoother_time_offset_sigma") * 1e3
@@ -103,6 +109,8 @@ def read_record(meta: Mapping[str, str]) -> SmootherRecord | None:
         final_cost=_float(meta, "smoother_final_cost"),
         rotation_deg=rotation,
         rotation_sigma_deg=sigma,
+        rotation_held_deg=held,
+        rotation_statistic=statistic,
         time_offset_ms=offset,
         time_offset_sigma_ms=offset_sigma,
         translation_mm=translation,

@@ -272,6 +272,10 @@ def _smoother_html(r: SmootherRecord) -> str:
         sig = _triple(r.rotation_sigma_deg, 3)
         rows.append(["camera-IMU rotation correction",
                      f"{r.rotation_deg:.3f}° (sigma about x, y, z: {sig}°)"])  # fmt: skip
+    elif r.rotation_held_deg is not None:
+        held = (f"held: the {r.rotation_held_deg:.3f}° the data suggest is not significant "
+                f"(test statistic {r.rotation_statistic:.1f})")  # fmt: skip
+        rows.append(["camera-IMU rotation", held])
     if r.translation_mm is not None and r.translation_sigma_mm is not None:
         t, sig = _triple(r.translation_mm, 1), _triple(r.translation_sigma_mm, 1)
         rows.append(["camera-IMU translation correction", f"({t}) mm (sigma {sig} mm)"])

@@ -115,6 +115,10 @@ def metadata(run: SmoothedRun) -> dict[str, str]:
             "smoother_rotation_xyzw": " ".join(repr(float(v)) for v in rot),
             "smoother_rotation_sigma": " ".join(repr(float(v)) for v in c.rotation_sigma),
             "smoother_rotation_estimated": "true" if c.rotation_estimated else "false",
+            "smoother_rotation_statistic": repr(c.rotation_statistic),
+            "smoother_rotation_tested_xyzw": " ".join(
+                repr(float(v)) for v in so3.to_quaternion_xyzw(c.rotation_tested)
+            ),
             "smoother_time_offset": repr(c.time_offset),
             "smoother_time_offset_sigma": repr(c.time_offset_sigma),
             "smoother_time_offset_estimated": "true" if c.time_offset_estimated else "false",

@@ -177,18 +177,23 @@ def _covariance(m: Any, key: int) -> Array | None:
         return None
 
 
+def rotation_covariance(state: State, R0: Array | None) -> Array | None:
+    """Marginal covariance [rad^2] of the rotation correction about the IMU axes (None
+    without it or when singular)."""
+    if R0 is None or state.graph is None or state.start.rotation is None:
+        return None
+    m = _marginals(state)
+    cov6 = None if m is None else _covariance(m, g.T(0))
+    return None if cov6 is None else np.asarray(R0 @ cov6[:3, :3] @ R0.T, dtype=np.float64)
+
+
 def rotation_sigma(state: State, R0: Array | None) -> Array:
     """Marginal standard deviations [rad] of the rotation correction about the IMU axes
     (NaN without it or when singular)."""
-    nan = np.full(3, np.nan)
-    if R0 is None or state.graph is None or state.start.rotation is None:
-        return nan
-    m = _marginals(state)
-    cov6 = None if m is None else _covariance(m, g.T(0))
-    if cov6 is None:
-        return nan
-    cov = cov6[:3, :3]
-    return np.asarray(np.sqrt(np.clip(np.diag(R0 @ cov @ R0.T), 0.0, None)), dtype=np.float64)
+    cov = rotation_covariance(state, R0)
+    if cov is None:
+        return np.full(3, np.nan)
+    return np.asarray(np.sqrt(np.clip(np.diag(cov), 0.0, None)), dtype=np.float64)
 
 
 def anchor(state: State, at: int, ids: NDArray[np.int64], R0: Array | None) -> g.Anchor | None:

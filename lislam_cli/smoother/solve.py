@@ -28,6 +28,7 @@ from lislam_cli.errors import LislamError
 from lislam_cli.smoother.fit import Fit, Ratios, ratios
 from lislam_cli.smoother.problem import SmootherInput, midpoints
 from lislam_cli.smoother.segments import Span, spans
+from lislam_cli.smoother.significance import decide_rotation
 
 __all__ = ["Calibration", "SmoothResult", "SmootherError", "available", "smooth"]
 
@@ -67,12 +68,25 @@ class Calibration:
     translation: Array = field(default_factory=lambda: np.zeros(3))  # [m] IMU frame
     translation_sigma: Array = field(default_factory=lambda: np.full(3, np.nan))
     translation_estimated: bool = False
+    #: the rotation's significance test (``smoother.significance``): its statistic (NaN
+    #: when not tested) and the correction it saw (held at the identity when not significant)
+    rotation_statistic: float = math.nan
+    rotation_tested: Array = field(default_factory=lambda: np.eye(3))
 
     @property
     def angle(self) -> float:
         """The rotation's angle [rad]."""
-        c = (float(np.trace(self.rotation)) - 1.0) / 2.0
-        return math.acos(max(-1.0, min(1.0, c)))
+        return _angle(self.rotation)
+
+    @property
+    def tested_angle(self) -> float:
+        """The angle [rad] of the correction the significance test saw."""
+        return _angle(self.rotation_tested)
+
+
+def _angle(R: Array) -> float:
+    c = (float(np.trace(R)) - 1.0) / 2.0
+    return math.acos(max(-1.0, min(1.0, c)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -146,7 +160,8 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
     head = _first_segment(data, settings, margin, first, R0)
     if isinstance(head, lm.Failure):
         return _failed(head, data)
-    best, offset, sigma, tr_sigma, solves = head
+    best, offset, sigma, tr_sigma, solves, tested = head
+    settings, R0 = tested.settings, tested.R0  # the rotation held when not significant
     keys = g.keyframes(data, offset, margin, gap)
     joined = _join(data, settings, keys, parts, best, R0)
     if isinstance(joined, lm.Failure):
@@ -165,6 +180,8 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
         translation=np.zeros(3) if s.translation is None or not moved else s.translation,
         translation_sigma=tr_sigma,
         translation_estimated=moved,
+        rotation_statistic=tested.statistic,
+        rotation_tested=tested.correction,
     )
     return _result(data, settings, keys, total, cal, solves + total.solves - best.solves,
                    fits.fit())  # fmt: skip
@@ -173,9 +190,9 @@ def smooth(data: SmootherInput, settings: SmootherSettings) -> SmoothResult:
 def _first_segment(
     data: SmootherInput, settings: SmootherSettings, margin: int, first: Span, R0: Array | None
 ) -> Any:
-    """The first segment solved, the translation and the time offset found on it: the
-    best solve, the offset [ns], its sigma [s], the translation's sigmas [m] and the
-    solves made; or a failure."""
+    """The first segment solved, the rotation tested, the translation and the time offset
+    found on it: the best solve, the offset [ns], its sigma [s], the translation's sigmas
+    [m], the solves made and the test (``smoother.significance``); or a failure."""
     from lislam_cli.smoother import graph as g  # noqa: PLC0415 (imports gtsam)
     from lislam_cli.smoother import lm  # noqa: PLC0415 (imports gtsam)
     from lislam_cli.smoother.translation import profile  # noqa: PLC0415 (imports gtsam)
@@ -188,6 +205,10 @@ def _first_segment(
     state = lm.solve(data, settings, head, lm.initial(data, head, settings), R0)
     if isinstance(state, lm.Failure):
         return state
+    tested = decide_rotation(data, settings, head, state, R0)
+    if isinstance(tested, lm.Failure):
+        return tested
+    settings, R0, state = tested.settings, tested.R0, tested.state
     tr_sigma = np.full(3, np.nan)
     if settings.estimate_translation and R0 is not None:
         found_t = profile(settings, state, lambda s: lm.solve(data, settings, head, s, R0))
@@ -204,7 +225,7 @@ def _first_segment(
         sigma = found
     offset = min(solved, key=lambda o: solved[o].cost)
     solves = sum(s.solves for s in solved.values())
-    return solved[offset], offset, sigma, tr_sigma, solves
+    return solved[offset], offset, sigma, tr_sigma, solves, tested
 
 
 def _join(

@@ -31,6 +31,9 @@ def test_forms() -> None:
     s = config_from_dict({"smoother": long}).smoother
     assert (s.estimate_translation, s.segment_length, s.segment_overlap) == (True, 60.0, 5.0)
     assert SmootherSettings().detect_rest is True
+    assert SmootherSettings().rotation_significance == 0.999
+    s = config_from_dict({"smoother": {"rotation_significance": 0}}).smoother
+    assert s.rotation_significance == 0.0  # 0: the correction always kept
     assert config_from_dict({"smoother": {"detect_rest": False}}).smoother.detect_rest is False
 
 
@@ -49,6 +52,9 @@ def test_forms() -> None:
         ({"translation_solves": 0}, "smoother.translation_solves must be an integer >= 1"),
         ({"cost_tolerance": 0.0}, "smoother.cost_tolerance must be finite and > 0"),
         ({"relative_tolerance": 1e-6}, "relative_tolerance was replaced by smoother.cost_tol"),
+        ({"rotation_significance": 1.0}, r"smoother.rotation_significance must be in \[0, 1\)"),
+        ({"rotation_significance": -0.1}, r"smoother.rotation_significance must be in \[0, 1\)"),
+        ({"rotation_significance": True}, "smoother.rotation_significance must be a number"),
     ],
 )
 def test_bad_values(data: dict[str, object], match: str) -> None:

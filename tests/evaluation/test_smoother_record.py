@@ -76,3 +76,22 @@ def test_older_and_failed_runs() -> None:
     assert not failed.converged
     assert failed.reason == "no convergence"
     assert failed.rotation_deg is None
+
+
+def test_a_held_rotation_keeps_what_the_test_saw() -> None:
+    seen = so3.to_quaternion_xyzw(so3.exp(math.radians(0.4) * np.array([0.0, 0.0, 1.0])))
+    r = read_record(
+        _meta(
+            smoother_rotation_estimated="false",
+            smoother_rotation_xyzw="0.0 0.0 0.0 1.0",
+            smoother_rotation_sigma="nan nan nan",
+            smoother_rotation_statistic="2.7",
+            smoother_rotation_tested_xyzw=" ".join(repr(float(v)) for v in seen),
+        )
+    )
+    assert r is not None
+    assert r.rotation_deg is None
+    assert r.rotation_held_deg == pytest.approx(0.4, abs=1e-9)
+    assert r.rotation_statistic == 2.7
+    assert math.isnan(read_record(_meta()).rotation_statistic)  # type: ignore[union-attr]
+    assert read_record(_meta()).rotation_held_deg is None  # type: ignore[union-attr]

@@ -17,6 +17,7 @@ pytest.importorskip("gtsam")
 from lislam_cli.config.runconfig import config_from_dict
 from lislam_cli.config.smoother import SmootherSettings
 from lislam_cli.core import so3
+from lislam_cli.core.chi2 import chi2_quantile
 from lislam_cli.core.events import Event, GroundTruthPose, LandmarkFrame
 from lislam_cli.evaluation.alignment import AlignmentMethod
 from lislam_cli.evaluation.metrics import evaluate
@@ -58,6 +59,7 @@ def test_calibration_recovered(log: Path, tmp_path: Path) -> None:
     assert s.converged, s.reason
     c = s.calibration
     assert c.rotation_estimated
+    assert c.rotation_statistic > chi2_quantile(0.999, 3)  # significant: kept
     assert c.time_offset_estimated
     residual = np.linalg.norm(so3.log(c.rotation @ error))  # the correction undoes the error
     assert math.degrees(residual) < 0.2
@@ -68,6 +70,34 @@ def test_calibration_recovered(log: Path, tmp_path: Path) -> None:
     assert s.errors is not None
     assert result.errors is not None
     assert s.errors.settled_rms_reduced_attitude < result.errors.settled_rms_reduced_attitude
+
+
+@pytest.mark.slow  # test-time budget (issue 14): CI runs it (python -m pytest -m slow)
+def test_rotation_held_where_the_data_do_not_show_one(log: Path, tmp_path: Path) -> None:
+    """The right extrinsic configured: the correction the solve finds is noise, not
+    significant, so the rotation is held there (rotation_significance 0: kept as before)."""
+    fixed = {"enabled": True, "estimate_time_offset": False}  # one solve each (test time)
+    held = run_log(log, tmp_path / "held.mcap", config_from_dict({"smoother": fixed}))
+    assert held.smoothed is not None
+    assert held.smoothed.converged, held.smoothed.reason
+    c = held.smoothed.calibration
+    assert not c.rotation_estimated
+    assert 0.0 <= c.rotation_statistic <= chi2_quantile(0.999, 3)
+    assert 0.0 < c.tested_angle < math.radians(0.5)  # what the test saw
+    assert np.array_equal(c.rotation, np.eye(3))
+    assert np.all(np.isnan(c.rotation_sigma))
+    kept = config_from_dict({"smoother": {**fixed, "rotation_significance": 0}})
+    old = run_log(log, tmp_path / "kept.mcap", kept)
+    assert old.smoothed is not None
+    k = old.smoothed.calibration
+    assert k.rotation_estimated
+    assert math.isnan(k.rotation_statistic)  # not tested
+    assert math.isclose(k.angle, c.tested_angle, rel_tol=1e-6)  # the same first solve
+    record = read_run(tmp_path / "held.mcap").info.smoother  # what the report shows
+    assert record is not None
+    assert record.rotation_deg is None
+    assert record.rotation_statistic == c.rotation_statistic
+    assert record.rotation_held_deg == pytest.approx(math.degrees(c.tested_angle), abs=1e-9)
 
 
 @dataclass(frozen=True)
