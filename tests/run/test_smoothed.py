@@ -19,6 +19,7 @@ pytest.importorskip("gtsam")
 
 from lislam_cli.cli import app
 from lislam_cli.config.runconfig import config_from_dict
+from lislam_cli.core.chi2 import chi2_quantile
 from lislam_cli.evaluation.output import read_run
 from lislam_cli.msgs import typestore as schemas
 from lislam_cli.msgs.topics import (
@@ -173,7 +174,12 @@ def test_export_and_report(smoothed: Path, tmp_path: Path) -> None:
     assert math.isfinite(four)
     assert metrics["smoother"]["converged"] is True
     assert 0.5 < metrics["smoother"]["residual_scale_detections"] < 1.5
-    assert metrics["smoother"]["rotation_deg"] < 1.0  # the configured rotation is right
+    # the configured rotation is right: the correction the data suggest is small and not
+    # significant, so the rotation is held (smoother.significance) and the page says so
+    assert metrics["smoother"]["rotation_deg"] is None
+    assert metrics["smoother"]["rotation_held_deg"] < 1.0
+    assert 0.0 <= metrics["smoother"]["rotation_statistic"] <= chi2_quantile(0.999, 3)
+    assert "camera-IMU rotation</td><td>held: the " in page
     assert np.isfinite(ev.smoothed_map_error[next(iter(ev.smoothed_map_error))].rmse)
 
 
