@@ -75,10 +75,14 @@ def decide_rotation(
     scale = ratios(state.graph, state.values).fit().detections
     held_settings = dataclasses.replace(settings, estimate_rotation=False)
     held_R0 = R0 if settings.estimate_translation else None
+    # the held solve starts at the configured extrinsic (the identity correction; no
+    # variable at all unless the translation is estimated)
+    rotation = np.eye(3) if held_R0 is not None else None
+    init = dataclasses.replace(state, start=dataclasses.replace(state.start, rotation=rotation))
     held: Any = None
     w = wald(r, lm.rotation_covariance(state, R0), scale)
     if not math.isfinite(w):  # the likelihood ratio instead
-        held = lm.solve(data, held_settings, keys, state, held_R0)
+        held = lm.solve(data, held_settings, keys, init, held_R0)
         if isinstance(held, lm.Failure):
             return held
         s = max(1.0, scale) if math.isfinite(scale) else 1.0
@@ -92,7 +96,7 @@ def decide_rotation(
         math.degrees(float(np.linalg.norm(r))), w, level,
     )  # fmt: skip
     if held is None:
-        held = lm.solve(data, held_settings, keys, state, held_R0)
+        held = lm.solve(data, held_settings, keys, init, held_R0)
         if isinstance(held, lm.Failure):
             return held
     held = dataclasses.replace(held, solves=held.solves + state.solves)
