@@ -49,11 +49,16 @@ class Tested:
     correction: Array  # the correction the test saw (the identity when not tested)
 
 
+def _widening(scale: float) -> float:
+    """``s = max(1, scale)`` (1 when the scale is unknown)."""
+    return max(1.0, scale) if math.isfinite(scale) else 1.0
+
+
 def wald(r: Array, cov: Array | None, scale: float) -> float:
     """``rᵀ cov⁻¹ r / s²``, ``s = max(1, scale)`` (NaN when ``cov`` is missing or singular)."""
     if cov is None or not np.all(np.isfinite(cov)):
         return math.nan
-    s = max(1.0, scale) if math.isfinite(scale) else 1.0
+    s = _widening(scale)
     try:
         return float(r @ np.linalg.solve(cov, r)) / (s * s)
     except np.linalg.LinAlgError:
@@ -85,7 +90,7 @@ def decide_rotation(
         held = lm.solve(data, held_settings, keys, init, held_R0)
         if isinstance(held, lm.Failure):
             return held
-        s = max(1.0, scale) if math.isfinite(scale) else 1.0
+        s = _widening(scale)
         w = max(0.0, 2.0 * (held.cost - state.cost)) / (s * s)
     level = chi2_quantile(p, 3)
     if w > level:
